@@ -1,0 +1,50 @@
+"""The one error family of softprop-data.
+
+Every message names where the problem is (file, HDF5 path, topic or channel, frame uid)
+and says what to do. The CLI prints ``str(error)`` on one line and exits 1.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ConversionError",
+    "DatasetError",
+    "IncompleteDatasetError",
+    "MigrationError",
+    "RecordError",
+    "SchemaError",
+    "SoftPropError",
+    "VersionError",
+]
+
+
+class SoftPropError(Exception):
+    """Base of every error softprop-data raises on purpose."""
+
+
+class SchemaError(SoftPropError):
+    """A file breaks the softprop format (a missing key, a bad dtype, shape or value)."""
+
+
+class DatasetError(SoftPropError):
+    """A file cannot be read as a softprop dataset at all (not HDF5, truncated, unreadable)."""
+
+
+class IncompleteDatasetError(DatasetError):
+    """The writer never finished: the ``complete`` flag is unset."""
+
+
+class VersionError(SchemaError):
+    """The file's schema version is not one this package reads."""
+
+
+class RecordError(SoftPropError):
+    """A record given to the writer is malformed (shape, dtype, non-finite values, time order)."""
+
+
+class ConversionError(SoftPropError):
+    """A source recording cannot be converted."""
+
+
+class MigrationError(SoftPropError):
+    """A file cannot be migrated to the current schema version."""

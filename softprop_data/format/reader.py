@@ -1,0 +1,375 @@
+"""``open_dataset``: a lazy, read-only view of a softprop file.
+
+Frames are addressed by a global index (sessions in ``/sessions@order``, frames in time order)
+or by uid. Nothing but the small header is read until asked for.
+"""
+
+from __future__ import annotations
+
+import bisect
+import functools
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any, NamedTuple
+
+import h5py
+import numpy as np
+import numpy.typing as npt
+
+from softprop_data.errors import DatasetError, IncompleteDatasetError, SchemaError
+from softprop_data.format.fingerprint import StoredImage
+from softprop_data.format.imagecodec import decode_image
+from softprop_data.format.records import (
+    Body,
+    BodyPose,
+    ExternalView,
+    Frame,
+    InternalCamera,
+    Normalization,
+    Registration,
+    SessionInfo,
+    ViewCloud,
+)
+from softprop_data.format.versions import check_readable_version
+
+__all__ = ["FrameRef", "SoftPropDataset", "open_dataset", "open_hdf5"]
+
+
+class FrameRef(NamedTuple):
+    """Where a frame lives: global index, session, index within the session, uid and time."""
+
+    global_index: int
+    session: str
+    local_index: int
+    uid: str
+    time_ns: int
+
+
+def open_hdf5(path: Path) -> h5py.File:
+    """Open ``path`` read-only, turning every HDF5 failure into a one-line ``DatasetError``."""
+    if not path.exists():
+        raise DatasetError(f"{path}: no such file; check the path")
+    if path.is_dir():
+        raise DatasetError(f"{path}: is a folder, not a softprop HDF5 file")
+    if not h5py.is_hdf5(path):
+        raise DatasetError(
+            f"{path}: not an HDF5 file; give a softprop .h5 file (convert recordings with softprop-data convert)"
+        )
+    try:
+        return h5py.File(path, "r", locking=False)
+    except OSError as error:
+        reason = str(error).split("(")[0].strip() or type(error).__name__
+        raise DatasetError(
+            f"{path}: cannot be read as HDF5 ({reason}); the file is truncated or damaged, so copy or convert it again"
+        ) from error
+
+
+def attribute_text(value: Any) -> str:
+    return value.decode("utf-8") if isinstance(value, bytes) else str(value)
+
+
+def attribute_list(value: Any) -> list[str]:
+    return [attribute_text(item) for item in np.atleast_1d(np.asarray(value, dtype=object)).tolist()]
+
+
+@dataclass(frozen=True)
+class _SessionIndex:
+    ids: tuple[str, ...]
+    starts: tuple[int, ...]  # global index of each session's first frame, plus the total at the end
+
+
+class SoftPropDataset:
+    """A read-only softprop file. Use ``open_dataset(path)``; close it or use it in a with block."""
+
+    def __init__(self, path: Path, file: h5py.File) -> None:
+        self.path = path
+        self._file = file
+        where = str(path)
+        if attribute_text(file.attrs.get("schema", "")) != "softprop":
+            raise SchemaError(f"{where}: /@schema is not 'softprop'; this HDF5 file is not a softprop dataset")
+        self.schema_version = check_readable_version(where, attribute_text(file.attrs.get("schema_version", "")))
+        if not bool(file.attrs.get("complete", False)):
+            raise IncompleteDatasetError(
+                f"{where}: /@complete is not set, so the writer did not finish; convert the source again"
+            )
+
+    # -- plumbing -------------------------------------------------------------------------
+
+    def __enter__(self) -> SoftPropDataset:
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, traceback: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._file.close()
+
+    @property
+    def file(self) -> h5py.File:
+        """The open h5py file, for tools that need raw access (validate, info)."""
+        return self._file
+
+    def _node(self, path: str) -> Any:
+        try:
+            return self._file[path]
+        except KeyError:
+            raise SchemaError(f"{self.path}: {path} is missing; run softprop-data validate {self.path}") from None
+
+    def _array(self, path: str) -> npt.NDArray[Any]:
+        return np.asarray(self._node(path)[()])
+
+    # -- header ---------------------------------------------------------------------------
+
+    @functools.cached_property
+    def attrs(self) -> dict[str, Any]:
+        return {
+            key: (attribute_text(value) if isinstance(value, (bytes, str)) else value)
+            for key, value in self._file.attrs.items()
+        }
+
+    @property
+    def fingerprint(self) -> str:
+        return attribute_text(self._file.attrs.get("fingerprint", ""))
+
+    @property
+    def name(self) -> str:
+        return attribute_text(self._file.attrs.get("name", self.path.stem))
+
+    @functools.cached_property
+    def normalization(self) -> Normalization:
+        return Normalization(
+            center=self._array("/normalization/center"), scale=float(self._array("/normalization/scale"))
+        )
+
+    @functools.cached_property
+    def body(self) -> Body:
+        group = self._node("/body")
+        return Body(
+            name=attribute_text(group.attrs.get("name", "")),
+            size_mm=float(group.attrs.get("size_mm", np.nan)),
+            prototype=self._array("/body/prototype"),
+            rest_shape=np.asarray(group["rest_shape"][()]) if "rest_shape" in group else None,
+            rest_faces=np.asarray(group["rest_faces"][()]) if "rest_faces" in group else None,
+        )
+
+    @functools.cached_property
+    def cameras(self) -> dict[str, InternalCamera]:
+        """Internal cameras in channel-stacking order."""
+        group = self._node("/cameras/internal")
+        cameras = {}
+        for name in attribute_list(group.attrs.get("order", [])):
+            base = f"/cameras/internal/{name}"
+            width, height = (int(size) for size in self._array(f"{base}/resolution"))
+            cameras[name] = InternalCamera(
+                name=name,
+                intrinsics=self._array(f"{base}/intrinsics"),
+                resolution=(width, height),
+                pose=self._array(f"{base}/pose"),
+                distortion=self._array(f"{base}/distortion"),
+                distortion_model=attribute_text(self._node(base).attrs.get("distortion_model", "none")),
+            )
+        return cameras
+
+    @functools.cached_property
+    def views(self) -> dict[str, ExternalView]:
+        """External views in decoder order."""
+        group = self._node("/cameras/external")
+        views = {}
+        for name in attribute_list(group.attrs.get("order", [])):
+            base = f"/cameras/external/{name}"
+            attrs = self._node(base).attrs
+            width, height = (int(size) for size in self._array(f"{base}/resolution"))
+            fitness, rmse = attrs.get("registration_fitness"), attrs.get("registration_rmse_mm")
+            views[name] = ExternalView(
+                name=name,
+                intrinsics=self._array(f"{base}/intrinsics"),
+                resolution=(width, height),
+                extrinsics=self._array(f"{base}/extrinsics"),
+                depth_scale_mm=float(attrs.get("depth_scale_mm", 1.0)),
+                distortion=self._array(f"{base}/distortion") if "distortion" in self._node(base) else None,
+                registration=Registration(
+                    method=attribute_text(attrs.get("registration_method", "")),
+                    fitness=None if fitness is None else float(fitness),
+                    rmse_mm=None if rmse is None else float(rmse),
+                ),
+            )
+        return views
+
+    @functools.cached_property
+    def sessions(self) -> dict[str, SessionInfo]:
+        """Session metadata in recording order."""
+        sessions = {}
+        for session_id in attribute_list(self._node("/sessions").attrs.get("order", [])):
+            attrs = self._node(f"/sessions/{session_id}").attrs
+            try:
+                metadata = json.loads(attribute_text(attrs.get("metadata", "{}")))
+            except json.JSONDecodeError:
+                raise SchemaError(
+                    f"{self.path}: /sessions/{session_id}@metadata is not JSON; run softprop-data validate"
+                ) from None
+            sessions[session_id] = SessionInfo(
+                id=session_id,
+                deformation=attribute_text(attrs.get("deformation", "")),  # type: ignore[arg-type]
+                operator=attribute_text(attrs.get("operator", "")),
+                date=attribute_text(attrs.get("date", "")),
+                notes=attribute_text(attrs.get("notes", "")),
+                metadata=metadata,
+            )
+        return sessions
+
+    # -- frames ---------------------------------------------------------------------------
+
+    @functools.cached_property
+    def _index(self) -> _SessionIndex:
+        ids = tuple(self.sessions)
+        starts = [0]
+        for session_id in ids:
+            starts.append(starts[-1] + int(self._node(f"/sessions/{session_id}/time_ns").shape[0]))
+        return _SessionIndex(ids=ids, starts=tuple(starts))
+
+    def __len__(self) -> int:
+        return self._index.starts[-1]
+
+    def session_frame_count(self, session_id: str) -> int:
+        position = self._index.ids.index(session_id)
+        return self._index.starts[position + 1] - self._index.starts[position]
+
+    def session_range(self, session_id: str) -> range:
+        """The global frame indices of one session."""
+        position = self._index.ids.index(session_id)
+        return range(self._index.starts[position], self._index.starts[position + 1])
+
+    def _locate(self, index: int) -> tuple[str, int]:
+        if not 0 <= index < len(self):
+            raise IndexError(f"{self.path}: frame index {index} out of range 0..{len(self) - 1}")
+        position = bisect.bisect_right(self._index.starts, index) - 1
+        return self._index.ids[position], index - self._index.starts[position]
+
+    @functools.cached_property
+    def _uids(self) -> dict[str, int]:
+        uids: dict[str, int] = {}
+        for session_id in self._index.ids:
+            start = self.session_range(session_id).start
+            for offset, uid in enumerate(self._node(f"/sessions/{session_id}/frame_uid").asstr()[()]):
+                uids[str(uid)] = start + offset
+        return uids
+
+    def frame_uids(self) -> list[str]:
+        """Every frame uid, in global index order."""
+        return list(self._uids)
+
+    def index_of(self, uid: str) -> int:
+        try:
+            return self._uids[uid]
+        except KeyError:
+            raise KeyError(f"{self.path}: no frame {uid!r}; uids look like '<session>/000123'") from None
+
+    def frame_ref(self, index: int) -> FrameRef:
+        session_id, local = self._locate(index)
+        base = f"/sessions/{session_id}"
+        uid = self._node(f"{base}/frame_uid").asstr()[local]
+        return FrameRef(index, session_id, local, str(uid), int(self._node(f"{base}/time_ns")[local]))
+
+    def stored_images(self, index: int) -> list[tuple[str, StoredImage]]:
+        """Images as stored: ("raw", pixels) or ("jpeg" | "png", bytes), per camera in order."""
+        session_id, local = self._locate(index)
+        stored: list[tuple[str, StoredImage]] = []
+        for camera in self.cameras:
+            dataset = self._node(f"/sessions/{session_id}/images/{camera}")
+            encoding = attribute_text(dataset.attrs.get("encoding", "raw"))
+            payload = dataset[local]
+            stored.append((camera, (encoding, np.asarray(payload) if encoding == "raw" else bytes(payload))))
+        return stored
+
+    def images(self, index: int) -> dict[str, npt.NDArray[np.uint8]]:
+        """Every internal camera's RGB image of frame ``index``, decoded, in camera order."""
+        decoded = {}
+        for camera, (encoding, payload) in self.stored_images(index):
+            if isinstance(payload, np.ndarray):
+                decoded[camera] = payload
+                continue
+            pixels = decode_image(payload)
+            if pixels is None:
+                uid = self.frame_ref(index).uid
+                raise SchemaError(f"{self.path}: frame {uid}: {encoding} image of camera {camera!r} does not decode")
+            decoded[camera] = pixels
+        return decoded
+
+    def _cloud_slice(self, view: str, index: int) -> tuple[str, slice] | None:
+        if view not in self.views:
+            raise KeyError(f"{self.path}: no view {view!r}; views are {list(self.views)}")
+        session_id, local = self._locate(index)
+        base = f"/sessions/{session_id}/clouds/{view}"
+        if not bool(self._node(f"{base}/present")[local]):
+            return None
+        start, stop = (int(value) for value in self._node(f"{base}/offsets")[local : local + 2])
+        return base, slice(start, stop)
+
+    def cloud(self, view: str, index: int) -> npt.NDArray[np.float32] | None:
+        """The (N, 3) body-frame cloud (mm) of ``view`` in frame ``index``, or None if absent."""
+        located = self._cloud_slice(view, index)
+        if located is None:
+            return None
+        base, rows = located
+        return np.asarray(self._node(f"{base}/points")[rows])
+
+    def view_cloud(self, view: str, index: int) -> ViewCloud | None:
+        """The cloud with its optional colours and visibility mask, or None if absent."""
+        located = self._cloud_slice(view, index)
+        if located is None:
+            return None
+        base, rows = located
+        group = self._node(base)
+        local = self._locate(index)[1]
+        return ViewCloud(
+            points=np.asarray(group["points"][rows]),
+            colors=np.asarray(group["colors"][rows]) if "colors" in group else None,
+            visibility=np.asarray(group["visibility"][local]) if "visibility" in group else None,
+        )
+
+    def pose(self, index: int) -> BodyPose | None:
+        """The body pose T_world_body of frame ``index``, or None if the session stores none."""
+        session_id, local = self._locate(index)
+        base = f"/sessions/{session_id}"
+        if "pose" not in self._file[base]:
+            return None
+        group = self._file[f"{base}/pose"]
+        tags = attribute_text(group["tags_seen"].asstr()[local]) if "tags_seen" in group else ""
+        error = float(group["reprojection_error_px"][local]) if "reprojection_error_px" in group else float("nan")
+        return BodyPose(
+            matrix=np.asarray(group["matrix"][local]),
+            source=attribute_text(group.attrs.get("source", "")),  # type: ignore[arg-type]
+            valid=bool(group["valid"][local]),
+            reprojection_error_px=error,
+            tags_seen=tuple(int(tag) for tag in tags.split(",") if tag),
+        )
+
+    def frame(self, index: int) -> Frame:
+        """The whole frame record, as it was given to the writer (images decoded)."""
+        clouds = {}
+        for view in self.views:
+            cloud = self.view_cloud(view, index)
+            if cloud is not None:
+                clouds[view] = cloud
+        return Frame(
+            time_ns=self.frame_ref(index).time_ns,
+            images=self.images(index),
+            clouds=clouds,
+            pose=self.pose(index),
+        )
+
+
+def open_dataset(path: str | os.PathLike[str]) -> SoftPropDataset:
+    """Open a softprop file read-only. Raises ``SoftPropError`` subclasses naming the file."""
+    resolved = Path(path)
+    file = open_hdf5(resolved)
+    try:
+        return SoftPropDataset(resolved, file)
+    except BaseException:
+        file.close()
+        raise
