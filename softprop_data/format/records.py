@@ -14,6 +14,8 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
+from softprop_data.capture.records import EncodedImage
+
 __all__ = [
     "NAME_PATTERN",
     "Body",
@@ -132,14 +134,6 @@ class SourceInfo:
     kind: str
     sha256: str
     name: str | None = None
-
-
-@dataclass(frozen=True)
-class EncodedImage:
-    """An image kept as its JPEG or PNG bytes (for example a ROS CompressedImage)."""
-
-    data: bytes
-    encoding: Literal["jpeg", "png"]
 
 
 Image = npt.NDArray[np.uint8] | EncodedImage
