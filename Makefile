@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test lint typecheck unit clean
+.PHONY: test demo lint typecheck unit clean
 
 $(STAMP): pyproject.toml constraints.txt scripts/install-system-deps
 	./scripts/install-system-deps
@@ -14,6 +14,9 @@ $(STAMP): pyproject.toml constraints.txt scripts/install-system-deps
 	touch $(STAMP)
 
 test: $(STAMP) lint typecheck unit
+
+demo: $(STAMP)
+	$(BIN)/softprop-data demo -o demo/
 
 lint: $(STAMP)
 	$(BIN)/ruff check softprop_data tests benchmarks

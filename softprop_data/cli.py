@@ -7,12 +7,15 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import click
 
 from softprop_data.errors import SoftPropError
+from softprop_data.simulate.run import FORMATS as SIMULATION_FORMATS
+from softprop_data.simulate.simulator import DEFAULT_IMAGE_SIZE, MIN_DEPTH_SIZE, MIN_IMAGE_SIZE
 
 EXIT_BAD_DATA = 1
 
@@ -98,6 +101,167 @@ def migrate(file: Path, output: Path) -> None:
     click.echo(
         f"{result.destination}: migrated from {result.from_version} to {result.to_version} ({', '.join(result.steps)})"
     )
+
+
+def _progress(description: str, total: int | None, unit: str = "frame") -> Callable[[int], None]:
+    """A progress bar on stderr when it is a terminal; silent otherwise."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=description, unit=unit, disable=None, leave=False, dynamic_ncols=True)
+
+    def advance(count: int) -> None:
+        bar.update(count)
+
+    return advance
+
+
+class _Size(click.ParamType):  # type: ignore[type-arg]
+    """WIDTHxHEIGHT in pixels, each at least ``minimum``."""
+
+    name = "WxH"
+
+    def __init__(self, minimum: int) -> None:
+        self.minimum = minimum
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> tuple[int, int]:
+        if isinstance(value, tuple):
+            return value
+        parts = str(value).lower().split("x")
+        if len(parts) != 2 or not all(part.isdigit() for part in parts):
+            self.fail(f"{value!r} is not WIDTHxHEIGHT, e.g. 320x240", param, ctx)
+        width, height = int(parts[0]), int(parts[1])
+        if min(width, height) < self.minimum:
+            self.fail(f"{value} is too small to render; use at least {self.minimum}x{self.minimum}", param, ctx)
+        return width, height
+
+
+@main.command()
+@click.option(
+    "--body", type=click.Choice(["balloon", "toy", "finger"]), required=True, help="Which soft body to simulate."
+)
+@click.option("--frames", type=click.IntRange(min=1), default=400, show_default=True, help="Frames over all sessions.")
+@click.option(
+    "--sessions",
+    type=click.IntRange(min=1),
+    default=4,
+    show_default=True,
+    help="Recording sessions, one operator each.",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Same seed, same data.")
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(list(SIMULATION_FORMATS)),
+    default="hdf5",
+    show_default=True,
+    help="hdf5: a softprop dataset of exactly synchronised frames; the others: the streams a rig records, "
+    "with a mapping file.",
+)
+@click.option(
+    "-o", "--output", type=click.Path(path_type=Path), required=True, help="Dataset file (hdf5) or export folder."
+)
+@click.option(
+    "--views",
+    type=click.IntRange(1, 2),
+    default=1,
+    show_default=True,
+    help="Outside depth cameras; two alternate frames.",
+)
+@click.option(
+    "--image-size",
+    type=click.IntRange(min=MIN_IMAGE_SIZE),
+    default=DEFAULT_IMAGE_SIZE,
+    show_default=True,
+    help="Internal camera images are SIZE x SIZE.",
+)
+@click.option(
+    "--depth-size",
+    type=_Size(MIN_DEPTH_SIZE),
+    default="320x240",
+    show_default=True,
+    help="Depth (and registered colour) image size.",
+)
+@click.option(
+    "--image-encoding",
+    type=click.Choice(["raw", "png", "jpeg"]),
+    default="raw",
+    show_default=True,
+    help="How hdf5 output stores internal images.",
+)
+@click.option(
+    "--truth", is_flag=True, help="hdf5: also write OUTPUT.truth.h5 with full deformed surfaces and occlusion masks."
+)
+@click.option("--overwrite", is_flag=True, help="Replace OUTPUT if it exists.")
+@click.option("--json", "as_json", is_flag=True, help="Print what was written as a JSON object.")
+def simulate(
+    body: str,
+    frames: int,
+    sessions: int,
+    seed: int,
+    fmt: str,
+    output: Path,
+    views: int,
+    image_size: int,
+    depth_size: tuple[int, int],
+    image_encoding: str,
+    truth: bool,
+    overwrite: bool,
+    as_json: bool,
+) -> None:
+    """Simulate a soft body with internal cameras and outside depth cameras."""
+    from softprop_data.simulate import SimulationConfig
+    from softprop_data.simulate import simulate as run_simulation
+
+    if output.exists() and not overwrite:
+        raise click.UsageError(f"{output} already exists; pass --overwrite to replace it")
+    if frames < sessions:
+        raise click.UsageError(
+            f"--frames {frames} cannot fill --sessions {sessions}; give at least one frame per session"
+        )
+    config = SimulationConfig(
+        body,  # type: ignore[arg-type]
+        frames=frames,
+        sessions=sessions,
+        seed=seed,
+        views=views,
+        image_size=(image_size, image_size),
+        depth_size=depth_size,
+    )
+    written = run_simulation(
+        config,
+        output,
+        fmt,  # type: ignore[arg-type]
+        overwrite=overwrite,
+        truth=truth,
+        image_encoding=image_encoding,
+        progress=_progress(f"simulate {body}", frames)
+        if fmt == "hdf5"
+        else _progress(f"export {body}", None, "message"),
+    )
+    if as_json:
+        _print_json(
+            {"output": str(written), "format": fmt, "body": body, "frames": frames, "sessions": sessions, "seed": seed}
+        )
+    else:
+        click.echo(f"{written}: {frames} simulated {body} frames in {sessions} sessions ({fmt})")
+
+
+@main.command()
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("demo"),
+    show_default=True,
+    help="Folder for everything the demo writes.",
+)
+@click.option("--quick", is_flag=True, help="Small captures: finishes in well under 3 minutes.")
+@click.option("--overwrite", is_flag=True, help="Redo every stage instead of resuming finished ones.")
+def demo(output: Path, quick: bool, overwrite: bool) -> None:
+    """Run the main job end to end on the simulator, printing a summary per stage."""
+    from softprop_data.demo import run_demo
+
+    run_demo(output, quick=quick, overwrite=overwrite, echo=click.echo, progress=_progress)
 
 
 if __name__ == "__main__":

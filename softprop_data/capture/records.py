@@ -46,8 +46,8 @@ class CameraInfo:
 
     width: int
     height: int
-    intrinsics: npt.NDArray[np.float64]
-    distortion: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros(5))
+    intrinsics: npt.NDArray[np.floating[Any]]
+    distortion: npt.NDArray[np.floating[Any]] = field(default_factory=lambda: np.zeros(5))
     distortion_model: str = "plumb_bob"
 
 
@@ -99,7 +99,7 @@ class PoseMessage:
     time_ns: int
     parent_frame: str
     child_frame: str
-    matrix: npt.NDArray[np.float64]
+    matrix: npt.NDArray[np.floating[Any]]
 
 
 Message = ImageMessage | DepthMessage | CloudMessage | CameraInfoMessage | PoseMessage

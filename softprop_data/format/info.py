@@ -190,5 +190,5 @@ def summary_text(summary: DatasetSummary) -> str:
         f"  totals          {summary.frames} frames, {summary.points} points, {human_bytes(summary.file_bytes)} on disk"
     )
     lines.append("  stored by group")
-    lines += [f"    {group:<14}{human_bytes(size)}" for group, size in summary.stored_bytes_by_group.items()]
+    lines += [f"    {group:<16}{human_bytes(size)}" for group, size in summary.stored_bytes_by_group.items()]
     return "\n".join(lines)

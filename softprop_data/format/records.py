@@ -35,7 +35,7 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.floating[Any]]
 Deformation = Literal["free", "compliant"]
-PoseSource = Literal["tag", "tf", "static"]
+PoseSource = Literal["tag", "tf", "static", "simulator"]
 Encoding = Literal["raw", "jpeg", "png"]
 
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")

@@ -52,6 +52,14 @@ _STRING = h5py.string_dtype("utf-8")
 _BYTES = h5py.vlen_dtype(np.uint8)
 
 
+def creation_time() -> datetime:
+    """Now, or ``SOURCE_DATE_EPOCH`` where set (reproducible builds: same input, same bytes)."""
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    if epoch is not None and epoch.strip().isdigit():
+        return datetime.fromtimestamp(int(epoch), tz=timezone.utc)
+    return datetime.now(timezone.utc)
+
+
 def _package_version() -> str:
     from softprop_data import __version__
 
@@ -254,7 +262,7 @@ class DatasetWriter:
         root.attrs["schema_version"] = self._schema.version
         root.attrs["writer"] = f"softprop-data {_package_version()}"
         root.attrs["writer_version"] = _package_version()
-        root.attrs["created_utc"] = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+        root.attrs["created_utc"] = creation_time().strftime("%Y-%m-%dT%H:%M:%S.%fZ")
         if self.source.name is not None:
             root.attrs["name"] = self.source.name
         root.attrs["source_kind"] = self.source.kind
@@ -568,9 +576,10 @@ class SessionWriter:
             _rigid(frame.pose.matrix, "body pose", place)
 
     def _pose_columns(self, source: str) -> dict[str, _Column]:
-        if source not in ("tag", "tf", "static"):
+        sources = self._writer._schema.attribute("/sessions/{session}/pose", "source").enum or ()
+        if source not in sources:
             raise RecordError(
-                f"{self._writer._where}: session {self.info.id!r} pose source {source!r}; use tag, tf or static"
+                f"{self._writer._where}: session {self.info.id!r} pose source {source!r}; use one of {list(sources)}"
             )
         group = self._group.create_group("pose")
         group.attrs["source"] = source

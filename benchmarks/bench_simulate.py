@@ -1,0 +1,67 @@
+"""Simulator speed: 6,000 toy frames (5 internal cameras at the default resolution, one 320x240
+depth view) written to a softprop dataset must take 5 minutes or less on the 2-core machine.
+
+The baseline, run in the same process, is one bare open3d ray cast of the same rays per frame
+(5 x 64 x 64 + 320 x 240) on the rest mesh: the ratio says how much the simulator adds to the
+ray casting that it cannot avoid.
+
+    .venv/bin/python benchmarks/bench_simulate.py [--frames 6000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from softprop_data._open3d import open3d
+from softprop_data.simulate import Simulation, SimulationConfig, simulate
+from softprop_data.simulate.render import camera_rays
+
+GOAL_SECONDS_FOR_6000 = 300.0
+
+
+def bare_ray_casts(simulation: Simulation, frames: int) -> float:
+    o3d = open3d()
+    rays = [camera_rays(camera.intrinsics, *camera.resolution, camera.pose) for camera in simulation.cameras]
+    view = simulation.views[0]
+    rays.append(camera_rays(view.intrinsics, *view.resolution, view.extrinsics))
+    batch = np.concatenate([np.column_stack([origins, directions]) for origins, directions, _ in rays]).astype(
+        np.float32
+    )
+    tensor = o3d.core.Tensor(batch)
+    vertices = o3d.core.Tensor(simulation.body.rest.vertices.astype(np.float32))
+    faces = o3d.core.Tensor(simulation.body.rest.faces.astype(np.uint32))
+    start = time.perf_counter()
+    for _ in range(frames):
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(vertices, faces)
+        scene.cast_rays(tensor)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description="Simulator speed against bare ray casting.")
+    parser.add_argument("--frames", type=int, default=6000)
+    arguments = parser.parse_args()
+    config = SimulationConfig("toy", frames=arguments.frames, sessions=4, seed=0)
+    simulation = Simulation(config)
+    baseline = bare_ray_casts(simulation, min(arguments.frames, 500)) * arguments.frames / min(arguments.frames, 500)
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        simulate(config, Path(folder) / "toy.h5")
+        seconds = time.perf_counter() - start
+    projected = seconds * 6000 / arguments.frames
+    print(f"toy frames: {arguments.frames}, 5 cameras {config.image_size[0]}x{config.image_size[1]}, depth 320x240")
+    print(f"baseline  bare ray casts           1.00  ({baseline:.1f} s)")
+    rate = arguments.frames / seconds
+    print(f"simulate  to a softprop dataset    {seconds / baseline:4.2f}  ({seconds:.1f} s, {rate:.1f} frames/s)")
+    verdict = "meets" if projected <= GOAL_SECONDS_FOR_6000 else "MISSES"
+    print(f"6,000 frames take {projected:.0f} s: {verdict} the {GOAL_SECONDS_FOR_6000:.0f} s goal")
+
+
+if __name__ == "__main__":
+    main()

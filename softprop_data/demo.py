@@ -1,0 +1,76 @@
+"""``softprop-data demo``: the main job end to end on the simulator, stage by stage.
+
+Stages so far: simulate a balloon capture (one camera, compliant deformation, occluding hands)
+and a toy capture (five cameras, free deformation, tags), validate both, and summarise them.
+Each stage's output is kept under the demo folder; a rerun resumes from the finished stages.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from softprop_data.errors import SoftPropError
+from softprop_data.format.info import describe, summary_text
+from softprop_data.format.reader import attribute_text, open_hdf5
+from softprop_data.format.validate import validate
+from softprop_data.simulate import SimulationConfig, simulate
+
+__all__ = ["DemoResult", "demo_configs", "run_demo"]
+
+Echo = Callable[[str], None]
+ProgressFactory = Callable[[str, int], Callable[[int], None]]
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    folder: Path
+    datasets: dict[str, Path]
+    seconds: float
+
+
+def demo_configs(quick: bool) -> dict[str, SimulationConfig]:
+    """The demo's captures: small versions of the balloon and toy benchmark sets."""
+    frames = 48 if quick else 400
+    return {
+        "balloon": SimulationConfig("balloon", frames=frames, sessions=4, seed=1),
+        "toy": SimulationConfig("toy", frames=frames, sessions=4, seed=2),
+    }
+
+
+def _already_done(path: Path, config: SimulationConfig) -> bool:
+    """A finished stage left a valid dataset made from the same configuration."""
+    if not path.exists():
+        return False
+    try:
+        with open_hdf5(path) as file:
+            same = attribute_text(file.attrs.get("source_sha256", "")) == config.sha256()
+    except SoftPropError:
+        return False
+    return same and not validate(path)
+
+
+def run_demo(folder: Path, *, quick: bool, overwrite: bool, echo: Echo, progress: ProgressFactory) -> DemoResult:
+    started = time.perf_counter()
+    folder.mkdir(parents=True, exist_ok=True)
+    datasets = {}
+    for number, (name, config) in enumerate(demo_configs(quick).items(), start=1):
+        path = folder / f"{name}.h5"
+        datasets[name] = path
+        echo(f"[{number}] simulate {name}: {config.frames} frames, {config.sessions} sessions, seed {config.seed}")
+        if _already_done(path, config) and not overwrite:
+            echo(f"    {path} is already done (use --overwrite to make it again)")
+        else:
+            stage_start = time.perf_counter()
+            simulate(config, path, "hdf5", overwrite=True, progress=progress(f"simulate {name}", config.frames))
+            echo(f"    wrote {path} in {time.perf_counter() - stage_start:.1f} s")
+        problems = validate(path)
+        if problems:
+            raise SoftPropError(f"{path}: the simulator wrote an invalid dataset: {problems[0]}; please report this")
+        echo(f"    validate: {path} is a valid softprop dataset")
+        echo("    " + summary_text(describe(path)).replace("\n", "\n    "))
+    seconds = time.perf_counter() - started
+    echo(f"demo finished in {seconds:.1f} s; everything is under {folder}/")
+    return DemoResult(folder, datasets, seconds)

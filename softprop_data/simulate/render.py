@@ -1,0 +1,316 @@
+"""Ray-cast rendering of internal camera images and Kinect-like depth and colour (open3d, CPU).
+
+Internal images: barycentric interpolation of the painted vertex colours, a head-light with
+distance fall-off and vignetting, per-frame exposure jitter, and sensor noise.
+External views: z-depth with depth-dependent noise, Kinect-like quantisation, dropouts at
+grazing angles; a colour image registered to the depth (green curtain, gloved hands, tags).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from softprop_data._open3d import open3d
+from softprop_data.simulate.bodies import TagSpec
+from softprop_data.simulate.geometry import transform_points
+from softprop_data.simulate.meshes import TriangleMesh
+
+__all__ = [
+    "ExternalRender",
+    "FrameScene",
+    "KinectNoise",
+    "camera_rays",
+    "render_external",
+    "render_internal",
+    "tag_meshes",
+]
+
+FloatArray = npt.NDArray[np.floating[Any]]
+
+CURTAIN_GREEN = np.array([40.0, 165.0, 70.0])
+GLOVE_BLUE = np.array([60.0, 55.0, 190.0])
+_MISS = 4294967295  # RaycastingScene.INVALID_ID
+
+
+@dataclass(frozen=True)
+class KinectNoise:
+    """Depth noise: sigma(z) = base + quadratic * z^2 (mm), quantisation step = step_quadratic * z^2."""
+
+    base_sigma_mm: float = 0.6
+    quadratic_sigma: float = 1.4e-6
+    step_quadratic: float = 2.85e-6
+    grazing_cos: float = 0.17  # surfaces seen at more than ~80 degrees return nothing
+    dropout: float = 0.003
+    max_range_mm: float = 4000.0
+
+
+@dataclass(frozen=True)
+class ExternalRender:
+    depth: npt.NDArray[np.uint16]  # (H, W) mm, 0 = no return
+    color: npt.NDArray[np.uint8]  # (H, W, 3) RGB registered to depth
+    visibility: npt.NDArray[np.bool_]  # (H, W) pixels whose valid depth is the body
+    points_body: npt.NDArray[np.float32]  # (N, 3) mm, body frame, from the noisy depth of visible pixels
+    point_colors: npt.NDArray[np.uint8]  # (N, 3)
+    occlusion: npt.NDArray[np.bool_] | None  # (H, W) body hidden by an occluder (when asked for)
+
+
+@functools.cache
+def _pixel_grid(width: int, height: int) -> tuple[FloatArray, FloatArray]:
+    columns, rows = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    return columns.reshape(-1), rows.reshape(-1)
+
+
+@functools.lru_cache(maxsize=64)
+def _camera_directions(intrinsics: tuple[float, ...], width: int, height: int) -> tuple[FloatArray, FloatArray]:
+    fx, cx, fy, cy = intrinsics
+    columns, rows = _pixel_grid(width, height)
+    directions = np.column_stack([(columns - cx) / fx, (rows - cy) / fy, np.ones_like(columns)])
+    norms = np.linalg.norm(directions, axis=1)
+    return directions / norms[:, None], 1.0 / norms
+
+
+def camera_rays(
+    intrinsics: FloatArray, width: int, height: int, pose: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Ray origins, unit directions (in the pose's parent frame), and each ray's z in camera units."""
+    key = (float(intrinsics[0, 0]), float(intrinsics[0, 2]), float(intrinsics[1, 1]), float(intrinsics[1, 2]))
+    unit, ray_z = _camera_directions(key, width, height)
+    return np.broadcast_to(pose[:3, 3], unit.shape), unit @ pose[:3, :3].T, ray_z
+
+
+def _scene(meshes: list[TriangleMesh]) -> Any:
+    o3d = open3d()
+    scene = o3d.t.geometry.RaycastingScene()
+    for mesh in meshes:
+        scene.add_triangles(
+            o3d.core.Tensor(np.ascontiguousarray(mesh.vertices, dtype=np.float32)),
+            o3d.core.Tensor(np.ascontiguousarray(mesh.faces, dtype=np.uint32)),
+        )
+    return scene
+
+
+def _cast(scene: Any, origins: FloatArray, directions: FloatArray) -> dict[str, npt.NDArray[Any]]:
+    o3d = open3d()
+    rays = np.empty((len(origins), 6), dtype=np.float32)
+    rays[:, :3], rays[:, 3:] = origins, directions
+    rays = o3d.core.Tensor(rays)
+    result = scene.cast_rays(rays)
+    return {
+        key: result[key].numpy()
+        for key in ("t_hit", "geometry_ids", "primitive_ids", "primitive_uvs", "primitive_normals")
+    }
+
+
+def _interpolate(
+    values: FloatArray, faces: npt.NDArray[np.int32], primitives: npt.NDArray[Any], uvs: npt.NDArray[Any]
+) -> FloatArray:
+    corners = faces[primitives]
+    u, v = uvs[:, 0:1].astype(np.float64), uvs[:, 1:2].astype(np.float64)
+    return np.asarray(values[corners[:, 0]] * (1.0 - u - v) + values[corners[:, 1]] * u + values[corners[:, 2]] * v)
+
+
+class FrameScene:
+    """Everything a frame's rays can hit, in the body frame: one BVH serves every camera.
+
+    Geometry order: the body, the background (given in the world, moved into the body frame),
+    the tags (if any), the occluders (if any). External rays are moved into the body frame too.
+    """
+
+    def __init__(
+        self,
+        body: TriangleMesh,
+        occluders: TriangleMesh | None,
+        background_world: TriangleMesh,
+        tags: TagSpec | None,
+        world_body: FloatArray,
+    ) -> None:
+        self.body = body
+        self.world_body = world_body
+        self.tags = tags
+        body_world = np.linalg.inv(world_body)
+        background = TriangleMesh(transform_points(body_world, background_world.vertices), background_world.faces)
+        self.meshes = [body, background]
+        self.tag_geometry = -1
+        if tags is not None:
+            self.tag_mesh, self.tag_ids, self.tag_poses = tag_meshes(tags)
+            self.tag_geometry = len(self.meshes)
+            self.meshes.append(self.tag_mesh)
+        self.occluder_geometry = -1
+        if occluders is not None:
+            self.occluder_geometry = len(self.meshes)
+            self.meshes.append(occluders)
+        self._scene = _scene(self.meshes)
+        self._without_occluders: Any = None
+        self._body_only: Any = None
+
+    def cast(self, origins: FloatArray, directions: FloatArray) -> dict[str, npt.NDArray[Any]]:
+        return _cast(self._scene, origins, directions)
+
+    def cast_inside(self, origins: FloatArray, directions: FloatArray) -> dict[str, npt.NDArray[Any]]:
+        """Rays from inside the body: occluders pressing into it must not get in the way."""
+        if self.occluder_geometry < 0:
+            return self.cast(origins, directions)
+        if self._body_only is None:
+            self._body_only = _scene(self.meshes[:1])
+        return _cast(self._body_only, origins, directions)
+
+    def cast_without_occluders(self, origins: FloatArray, directions: FloatArray) -> dict[str, npt.NDArray[Any]]:
+        if self._without_occluders is None:
+            self._without_occluders = _scene(self.meshes[: self.occluder_geometry])
+        return _cast(self._without_occluders, origins, directions)
+
+
+def render_internal(
+    scene: FrameScene,
+    colors: npt.NDArray[np.uint8],
+    cameras: list[tuple[FloatArray, tuple[int, int], FloatArray]],
+    rng: np.random.Generator,
+    light_range_mm: float,
+) -> list[npt.NDArray[np.uint8]]:
+    """What each internal camera (intrinsics, resolution, T_body_camera) sees of the painted inner surface."""
+    rays = [camera_rays(intrinsics, width, height, pose) for intrinsics, (width, height), pose in cameras]
+    origins = np.concatenate([ray[0] for ray in rays])
+    directions = np.concatenate([ray[1] for ray in rays])
+    ray_z = np.concatenate([ray[2] for ray in rays])
+    hits = scene.cast_inside(origins, directions)
+    hit = hits["geometry_ids"] == 0
+    faces = scene.body.faces
+    image = np.zeros((len(origins), 3))
+    albedo = _interpolate(colors.astype(np.float64), faces, hits["primitive_ids"][hit], hits["primitive_uvs"][hit])
+    facing = np.abs(np.einsum("ij,ij->i", hits["primitive_normals"][hit], directions[hit]))
+    distance = hits["t_hit"][hit]
+    light = (0.35 + 0.65 * facing) / (1.0 + (distance / light_range_mm) ** 2) * ray_z[hit]
+    image[hit] = albedo * light[:, None] * 1.6
+    images = []
+    start = 0
+    for _, (width, height), _ in cameras:
+        block = image[start : start + width * height] * rng.normal(1.0, 0.02)  # exposure jitter per camera
+        shot = np.sqrt(np.maximum(block, 0.0) / 32.0)
+        block += rng.normal(0.0, 1.0, block.shape) * (1.0 + shot)
+        images.append(np.clip(block, 0.0, 255.0).astype(np.uint8).reshape(height, width, 3))
+        start += width * height
+    return images
+
+
+@functools.cache
+def _tag_texture(tag_id: int) -> npt.NDArray[np.float64]:
+    """The tag36h11 bitmap with a one-cell white margin: 10 x 10 cells, 1 = white."""
+    import cv2
+
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+    marker = cv2.aruco.generateImageMarker(dictionary, tag_id, 8)
+    return np.pad(marker.astype(np.float64) / 255.0, 1, constant_values=1.0)
+
+
+def tag_meshes(tags: TagSpec) -> tuple[TriangleMesh, list[int], list[FloatArray]]:
+    """One quad per tag (with its white margin), in the body frame; ids and T_body_tag in quad order."""
+    half = tags.size_mm * 10.0 / 8.0 / 2.0
+    corners = np.array([[-half, -half, 0.0], [half, -half, 0.0], [half, half, 0.0], [-half, half, 0.0]])
+    vertices, faces, ids, poses = [], [], [], []
+    for index, (tag_id, body_tag) in enumerate(sorted(tags.poses.items())):
+        vertices.append(transform_points(body_tag, corners))
+        faces.append(np.array([[0, 1, 2], [0, 2, 3]]) + 4 * index)
+        ids.append(tag_id)
+        poses.append(body_tag)
+    return TriangleMesh(np.concatenate(vertices), np.concatenate(faces).astype(np.int32)), ids, poses
+
+
+def _tag_colors(
+    points: FloatArray, quads: npt.NDArray[Any], tags: TagSpec, ids: list[int], poses: list[FloatArray]
+) -> FloatArray:
+    shade = np.zeros(len(points))
+    extent = tags.size_mm * 10.0 / 8.0
+    for quad, (tag_id, body_tag) in enumerate(zip(ids, poses, strict=True)):
+        selected = quads == quad
+        if not np.any(selected):
+            continue
+        local = transform_points(np.linalg.inv(body_tag), points[selected])
+        column = np.clip(((local[:, 0] / extent + 0.5) * 10).astype(int), 0, 9)
+        row = np.clip(((0.5 - local[:, 1] / extent) * 10).astype(int), 0, 9)
+        shade[selected] = _tag_texture(tag_id)[row, column]
+    return np.asarray(20.0 + 215.0 * shade[:, None] * np.ones(3))
+
+
+def render_external(
+    scene: FrameScene,
+    outer_color: tuple[int, int, int],
+    intrinsics: FloatArray,
+    resolution: tuple[int, int],
+    world_view: FloatArray,
+    rng: np.random.Generator,
+    noise: KinectNoise,
+    max_points: int,
+    with_occlusion: bool = False,
+) -> ExternalRender:
+    """One Kinect-like capture of the scene from the view T_world_view."""
+    width, height = resolution
+    body_view = np.linalg.inv(scene.world_body) @ world_view
+    origins, directions, ray_z = camera_rays(intrinsics, width, height, body_view)
+    hits = scene.cast(origins, directions)
+    geometry = hits["geometry_ids"].astype(np.int64)
+    geometry[hits["geometry_ids"] == _MISS] = -1
+    distance = np.where(geometry >= 0, hits["t_hit"].astype(np.float64), 0.0)
+    z_true = distance * ray_z
+
+    facing = np.abs(np.einsum("ij,ij->i", hits["primitive_normals"], directions))
+    z_noisy = z_true + rng.standard_normal(z_true.shape) * (noise.base_sigma_mm + noise.quadratic_sigma * z_true**2)
+    step = np.maximum(1.0, noise.step_quadratic * z_noisy**2)
+    z_quantised = np.round(z_noisy / step) * step
+    valid = (geometry >= 0) & (facing > noise.grazing_cos) & (rng.random(z_true.shape) > noise.dropout)
+    valid &= (z_quantised > 0) & (z_quantised < noise.max_range_mm)
+    depth = np.where(valid, np.round(z_quantised), 0).astype(np.uint16)
+
+    on_background = geometry == 1
+    color = np.full((width * height, 3), 25.0, dtype=np.float32)
+    color[geometry == 0] = outer_color
+    color[on_background] = CURTAIN_GREEN
+    if scene.occluder_geometry >= 0:
+        color[geometry == scene.occluder_geometry] = GLOVE_BLUE
+    on_tag = geometry == scene.tag_geometry
+    if scene.tags is not None and np.any(on_tag):
+        points = origins[on_tag] + directions[on_tag] * distance[on_tag, None]
+        color[on_tag] = _tag_colors(
+            points, hits["primitive_ids"][on_tag] // 2, scene.tags, scene.tag_ids, scene.tag_poses
+        )
+    light = np.where(on_background, np.float32(1.0), 0.45 + 0.55 * facing.astype(np.float32))
+    color *= light[:, None]
+    color += rng.standard_normal((len(color), 1), dtype=np.float32) * np.float32(2.0)
+    color_image = np.clip(color, 0.0, 255.0, out=color).astype(np.uint8)
+
+    visible = ((geometry == 0) | on_tag) & valid
+    columns, rows = _pixel_grid(width, height)
+    z = depth.astype(np.float64)[visible]
+    camera_points = np.column_stack(
+        [
+            (columns[visible] - intrinsics[0, 2]) / intrinsics[0, 0] * z,
+            (rows[visible] - intrinsics[1, 2]) / intrinsics[1, 1] * z,
+            z,
+        ]
+    )
+    points_body = transform_points(body_view, camera_points).astype(np.float32)
+    point_colors = color_image[visible]
+    if len(points_body) > max_points:
+        keep = np.sort(rng.choice(len(points_body), size=max_points, replace=False))
+        points_body, point_colors = points_body[keep], point_colors[keep]
+
+    occlusion = None
+    if with_occlusion:
+        hidden_body = np.zeros(width * height, dtype=bool)
+        if scene.occluder_geometry >= 0:
+            behind = geometry == scene.occluder_geometry
+            hidden = scene.cast_without_occluders(origins[behind], directions[behind])["geometry_ids"].astype(np.int64)
+            hidden_body[np.flatnonzero(behind)] = (hidden == 0) | (hidden == scene.tag_geometry)
+        occlusion = hidden_body.reshape(height, width)
+    return ExternalRender(
+        depth=depth.reshape(height, width),
+        color=color_image.reshape(height, width, 3),
+        visibility=visible.reshape(height, width),
+        points_body=points_body,
+        point_colors=point_colors,
+        occlusion=occlusion,
+    )

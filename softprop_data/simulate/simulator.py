@@ -1,0 +1,419 @@
+"""The synthetic rig: a soft body, its internal cameras, 1 or 2 Kinect-like views, sessions and clocks.
+
+Two products:
+- ``frames(session)``: exactly synchronised frames (every sensor sampled at the same instant),
+  written straight to a softprop dataset by ``write_dataset``;
+- ``recording(session)``: what a real rig would have recorded, one time-ordered stream of
+  messages per sensor, each with its own clock (rate, jitter, constant offset, dropped frames),
+  for the exporters and, through them, the converters.
+
+Everything is a deterministic function of the configuration (seed included).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from softprop_data.capture.records import (
+    CameraInfo,
+    CameraInfoMessage,
+    CaptureHeader,
+    DepthMessage,
+    ImageMessage,
+    Message,
+    PoseMessage,
+    StreamSpec,
+)
+from softprop_data.errors import SoftPropError
+from softprop_data.format.records import (
+    Body,
+    BodyPose,
+    ExternalView,
+    Frame,
+    InternalCamera,
+    Normalization,
+    Registration,
+    SessionInfo,
+    SourceInfo,
+    ViewCloud,
+)
+from softprop_data.simulate.bodies import BODIES, SoftBody, make_body
+from softprop_data.simulate.geometry import intrinsics_from_fov
+from softprop_data.simulate.meshes import TriangleMesh
+from softprop_data.simulate.motion import Operator, SmoothSignal, make_operators
+from softprop_data.simulate.recording import RigDescription, SessionRecording, TagLayout
+from softprop_data.simulate.render import ExternalRender, FrameScene, KinectNoise, render_external, render_internal
+
+__all__ = [
+    "DEFAULT_IMAGE_SIZE",
+    "MIN_DEPTH_SIZE",
+    "MIN_IMAGE_SIZE",
+    "ClockModel",
+    "Simulation",
+    "SimulationConfig",
+    "SimulationError",
+    "TruthSink",
+]
+
+DEFAULT_IMAGE_SIZE = 64
+"""Internal images are 64x64 by default: fast on a CPU, and the paper found 16x16 enough."""
+MIN_IMAGE_SIZE = 8
+MIN_DEPTH_SIZE = 16
+_SESSION_EPOCH = datetime(2026, 3, 2, 9, 0, tzinfo=timezone.utc)
+
+
+TruthSink = Callable[[int, npt.NDArray[np.floating[Any]], dict[str, npt.NDArray[np.bool_]]], None]
+"""Receives, per exact frame: its index, the deformed vertices, and occlusion masks per view."""
+
+
+class SimulationError(SoftPropError):
+    """The simulator was asked for something it cannot make."""
+
+
+@dataclass(frozen=True)
+class ClockModel:
+    """A sensor clock: stamp = true capture time + offset + jitter; some frames never arrive."""
+
+    offset_ns: int = 0
+    jitter_ns: float = 0.0
+    drop_rate: float = 0.0
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """What to simulate. ``frames`` is the total over all sessions."""
+
+    body: Literal["balloon", "toy", "finger"]
+    frames: int = 400
+    sessions: int = 4
+    seed: int = 0
+    image_size: tuple[int, int] = (DEFAULT_IMAGE_SIZE, DEFAULT_IMAGE_SIZE)
+    fov_deg: float | None = None  # internal cameras; None = the body's own choice
+    views: int = 1
+    depth_size: tuple[int, int] = (320, 240)
+    depth_fov_deg: float = 58.0
+    max_points: int = 4096
+    rate_hz: float = 30.0
+    kinect_rate_hz: float = 30.0
+    prototype_points: int = 2048
+    internal_clock: ClockModel = field(default_factory=lambda: ClockModel(0, 300_000.0, 0.01))
+    kinect_clock: ClockModel = field(default_factory=lambda: ClockModel(12_500_000, 1_000_000.0, 0.01))
+    noise: KinectNoise = field(default_factory=KinectNoise)
+
+    def check(self) -> None:
+        """Raise ``SimulationError`` naming the bad option."""
+        if self.body not in BODIES:
+            raise SimulationError(f"unknown body {self.body!r}; choose one of {sorted(BODIES)}")
+        if self.frames < 1 or self.sessions < 1:
+            raise SimulationError("frames and sessions must each be at least 1")
+        if self.frames < self.sessions:
+            raise SimulationError(
+                f"{self.frames} frames cannot fill {self.sessions} sessions; give at least one frame per session"
+            )
+        if min(self.image_size) < MIN_IMAGE_SIZE:
+            raise SimulationError(
+                f"internal image size {self.image_size} is too small to render; "
+                f"use at least {MIN_IMAGE_SIZE}x{MIN_IMAGE_SIZE}"
+            )
+        if min(self.depth_size) < MIN_DEPTH_SIZE:
+            raise SimulationError(
+                f"depth size {self.depth_size} is too small to render; use at least {MIN_DEPTH_SIZE}x{MIN_DEPTH_SIZE}"
+            )
+        if self.views not in (1, 2):
+            raise SimulationError(f"views must be 1 or 2, not {self.views}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def sha256(self) -> str:
+        """The simulator's source hash: a sha256 of the canonical configuration."""
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode("utf-8")).hexdigest()
+
+
+def _frame_counts(total: int, sessions: int) -> list[int]:
+    base, extra = divmod(total, sessions)
+    return [base + (1 if index < extra else 0) for index in range(sessions)]
+
+
+def _surface_samples(mesh: TriangleMesh, count: int, rng: np.random.Generator) -> npt.NDArray[np.float32]:
+    """Area-weighted random points on a mesh: the decoders' prototype."""
+    a, b, c = (mesh.vertices[mesh.faces[:, k]] for k in range(3))
+    areas = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    faces = rng.choice(len(areas), size=count, p=areas / areas.sum())
+    u, v = rng.random((2, count))
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    points = a[faces] + (b[faces] - a[faces]) * u[:, None] + (c[faces] - a[faces]) * v[:, None]
+    return np.asarray(points, dtype=np.float32)
+
+
+class Simulation:
+    """A configured synthetic rig. Create once; ask for frames or recordings per session."""
+
+    def __init__(self, config: SimulationConfig) -> None:
+        config.check()
+        self.config = config
+        self.body: SoftBody = make_body(config.body, config.seed)
+        self.operators: list[Operator] = make_operators(np.random.default_rng([config.seed, 1]), config.sessions)
+        self.frame_counts = _frame_counts(config.frames, config.sessions)
+        width, height = config.image_size
+        self.cameras = tuple(
+            InternalCamera(
+                name=mount.name,
+                intrinsics=intrinsics_from_fov(width, height, config.fov_deg or mount.fov_deg),
+                resolution=(width, height),
+                pose=mount.pose,
+                distortion=np.zeros(5),
+            )
+            for mount in self.body.cameras
+        )
+        depth_width, depth_height = config.depth_size
+        self.views = tuple(
+            ExternalView(
+                name=f"kinect{index}",
+                intrinsics=intrinsics_from_fov(depth_width, depth_height, config.depth_fov_deg),
+                resolution=(depth_width, depth_height),
+                extrinsics=pose,
+                depth_scale_mm=1.0,
+                registration=Registration("simulator", fitness=1.0, rmse_mm=0.0),
+            )
+            for index, pose in enumerate(self.body.view_poses(config.views))
+        )
+        self.prototype = _surface_samples(
+            self.body.rest, config.prototype_points, np.random.default_rng([config.seed, 2])
+        )
+        self.normalization = Normalization.enclosing(self.body.rest.vertices, margin=1.25)
+        self._background = self.body.background()
+
+    # -- description ----------------------------------------------------------------------
+
+    @property
+    def session_ids(self) -> list[str]:
+        return [f"s{index + 1:02d}" for index in range(self.config.sessions)]
+
+    def session_info(self, index: int) -> SessionInfo:
+        operator = self.operators[index]
+        start = self.session_start_ns(index)
+        return SessionInfo(
+            id=self.session_ids[index],
+            deformation=self.body.deformation,
+            operator=operator.name,
+            date=datetime.fromtimestamp(start / 1e9, tz=timezone.utc).date().isoformat(),
+            notes=f"simulated {self.body.name}, seed {self.config.seed}",
+            metadata={"simulator": {"body": self.body.name, "seed": self.config.seed, **operator.to_metadata()}},
+        )
+
+    def session_start_ns(self, index: int) -> int:
+        minutes = int(np.random.default_rng([self.config.seed, 3, index]).integers(0, 8 * 60))
+        return int(_SESSION_EPOCH.timestamp() * 1e9) + index * 86_400_000_000_000 + minutes * 60_000_000_000
+
+    def dataset_body(self) -> Body:
+        return Body(
+            self.body.name,
+            self.body.size_mm,
+            self.prototype,
+            rest_shape=self.body.rest.vertices.astype(np.float32),
+            rest_faces=self.body.rest.faces,
+        )
+
+    def source(self) -> SourceInfo:
+        return SourceInfo("simulator", self.config.sha256(), name=f"sim-{self.body.name}-seed{self.config.seed}")
+
+    def rig(self) -> RigDescription:
+        tags = None
+        if self.body.tags is not None:
+            tags = TagLayout(self.body.tags.family, self.body.tags.size_mm, dict(self.body.tags.poses))
+        return RigDescription(
+            body_name=self.body.name,
+            body_size_mm=self.body.size_mm,
+            prototype=self.prototype,
+            normalization=self.normalization,
+            cameras=self.cameras,
+            views=self.views,
+            pose_source="tag" if self.body.moves_in_world else "static",
+            static_body_pose=None if self.body.moves_in_world else np.eye(4),
+            tags=tags,
+            rest_shape=self.body.rest.vertices.astype(np.float32),
+            rest_faces=self.body.rest.faces,
+            extra={"simulator": self.config.sha256()},
+        )
+
+    # -- the motion -----------------------------------------------------------------------
+
+    def _signals(self, index: int) -> tuple[SmoothSignal, SmoothSignal]:
+        operator = self.operators[index]
+        rng = np.random.default_rng([self.config.seed, 4, index])
+        return SmoothSignal(rng, self.body.dof, operator.speed), SmoothSignal(rng, 6, 0.5 * operator.speed)
+
+    def state(
+        self, index: int, time_s: float, signals: tuple[SmoothSignal, SmoothSignal] | None = None
+    ) -> tuple[npt.NDArray[np.floating[Any]], npt.NDArray[np.floating[Any]]]:
+        """Deformation state u in [-1, 1]^dof and the world pose T_world_body at ``time_s``."""
+        deformation, world = signals or self._signals(index)
+        return deformation(time_s), self.body.world_pose(world(time_s))
+
+    # -- exact frames ---------------------------------------------------------------------
+
+    def _scene(self, index: int, time_s: float, signals: tuple[SmoothSignal, SmoothSignal]) -> FrameScene:
+        state, world_body = self.state(index, time_s, signals)
+        deformed = self.body.deform(state, self.operators[index])
+        body = TriangleMesh(deformed.vertices, self.body.rest.faces)
+        return FrameScene(body, deformed.occluders, self._background, self.body.tags, world_body)
+
+    def _render_view(
+        self, scene: FrameScene, view: ExternalView, rng: np.random.Generator, with_occlusion: bool
+    ) -> ExternalRender:
+        return render_external(
+            scene,
+            self.body.outer_color,
+            view.intrinsics,
+            view.resolution,
+            view.extrinsics,
+            rng,
+            self.config.noise,
+            self.config.max_points,
+            with_occlusion,
+        )
+
+    def _render_internal(
+        self, scene: FrameScene, cameras: tuple[InternalCamera, ...], rng: np.random.Generator
+    ) -> list[npt.NDArray[np.uint8]]:
+        specs = [(camera.intrinsics, camera.resolution, camera.pose) for camera in cameras]
+        return render_internal(scene, self.body.inner_colors, specs, rng, light_range_mm=self.body.size_mm)
+
+    def frames(
+        self,
+        index: int,
+        truth: TruthSink | None = None,
+    ) -> Iterator[Frame]:
+        """Session ``index`` as exactly synchronised frames; ``truth`` receives (frame, vertices, occlusion masks)."""
+        signals = self._signals(index)
+        rng = np.random.default_rng([self.config.seed, 5, index])
+        start = self.session_start_ns(index)
+        for frame in range(self.frame_counts[index]):
+            time_s = frame / self.config.rate_hz
+            scene = self._scene(index, time_s, signals)
+            rendered = self._render_internal(scene, self.cameras, rng)
+            images = {camera.name: image for camera, image in zip(self.cameras, rendered, strict=True)}
+            view = self.views[frame % len(self.views)]
+            capture = self._render_view(scene, view, rng, truth is not None)
+            if truth is not None and capture.occlusion is not None:
+                truth(frame, scene.body.vertices, {view.name: capture.occlusion})
+            cloud = ViewCloud(capture.points_body, colors=capture.point_colors, visibility=capture.visibility)
+            pose = BodyPose(scene.world_body, "simulator") if self.body.moves_in_world else None
+            yield Frame(time_ns=start + round(time_s * 1e9), images=images, clouds={view.name: cloud}, pose=pose)
+
+    # -- recordings -----------------------------------------------------------------------
+
+    def streams(self) -> tuple[StreamSpec, ...]:
+        specs = []
+        for camera in self.cameras:
+            specs.append(
+                StreamSpec(f"{camera.name}/image", "image", camera.name, self.config.rate_hz, f"internal:{camera.name}")
+            )
+            specs.append(
+                StreamSpec(f"{camera.name}/camera_info", "camera_info", camera.name, 0.0, f"internal:{camera.name}")
+            )
+        rate = self.config.kinect_rate_hz / len(self.views)
+        for view in self.views:
+            specs.append(StreamSpec(f"{view.name}/depth", "depth", view.name, rate, f"external:{view.name}"))
+            specs.append(StreamSpec(f"{view.name}/color", "color", view.name, rate, f"external:{view.name}"))
+            specs.append(StreamSpec(f"{view.name}/camera_info", "camera_info", view.name, 0.0, f"external:{view.name}"))
+            specs.append(StreamSpec(f"tf/{view.name}", "pose", view.name, 0.0, f"extrinsics:{view.name}"))
+        return tuple(specs)
+
+    def _schedule(self, index: int) -> list[tuple[int, int, str, int, float]]:
+        """Every capture of the session: (stamp_ns, order, kind, sensor index, true time s), by stamp."""
+        config = self.config
+        rng = np.random.default_rng([config.seed, 6, index])
+        start = self.session_start_ns(index)
+        duration = self.frame_counts[index] / config.rate_hz
+        events: list[tuple[int, int, str, int, float]] = []
+        for trigger in range(self.frame_counts[index]):
+            true_s = trigger / config.rate_hz
+            for camera_index in range(len(self.cameras)):
+                if rng.random() < config.internal_clock.drop_rate:
+                    continue
+                stamp = (
+                    start
+                    + round(true_s * 1e9)
+                    + config.internal_clock.offset_ns
+                    + round(rng.normal(0, config.internal_clock.jitter_ns))
+                )
+                events.append((stamp, len(events), "internal", camera_index, true_s))
+        phase = 0.37 / config.kinect_rate_hz  # the Kinects are not triggered with the cameras
+        capture = 0
+        while (true_s := phase + capture / config.kinect_rate_hz) < duration:
+            view_index = capture % len(self.views)
+            capture += 1
+            if rng.random() < config.kinect_clock.drop_rate:
+                continue
+            stamp = (
+                start
+                + round(true_s * 1e9)
+                + config.kinect_clock.offset_ns
+                + round(rng.normal(0, config.kinect_clock.jitter_ns))
+            )
+            events.append((stamp, len(events), "external", view_index, true_s))
+        events.sort()
+        return events
+
+    def recording(self, index: int) -> SessionRecording:
+        """Session ``index`` as a rig records it: one message stream per sensor, each on its own clock."""
+        header = CaptureHeader(self.session_ids[index], self.streams(), dict(self.session_info(index).metadata))
+        return SessionRecording(self.session_info(index), header, lambda: self._messages(index))
+
+    def _calibration_messages(self, start: int) -> Iterator[Message]:
+        for camera in self.cameras:
+            width, height = camera.resolution
+            info = CameraInfo(width, height, camera.intrinsics, camera.distortion)
+            yield CameraInfoMessage(f"{camera.name}/camera_info", start, camera.name, info)
+        for view in self.views:
+            width, height = view.resolution
+            yield CameraInfoMessage(
+                f"{view.name}/camera_info", start, view.name, CameraInfo(width, height, view.intrinsics)
+            )
+            yield PoseMessage(f"tf/{view.name}", start, "world", view.name, view.extrinsics)
+
+    def _messages(self, index: int) -> Iterator[Message]:
+        signals = self._signals(index)
+        rng = np.random.default_rng([self.config.seed, 7, index])
+        schedule = self._schedule(index)
+        first = min(self.session_start_ns(index), schedule[0][0]) - 1_000_000
+        yield from self._calibration_messages(first)
+        scenes: dict[float, FrameScene] = {}
+        for stamp, _, kind, sensor, true_s in schedule:
+            if true_s not in scenes:
+                if len(scenes) > 4:
+                    scenes.pop(next(iter(scenes)))
+                scenes[true_s] = self._scene(index, true_s, signals)
+            scene = scenes[true_s]
+            if kind == "internal":
+                camera = self.cameras[sensor]
+                image = self._render_internal(scene, (camera,), rng)[0]
+                yield ImageMessage(f"{camera.name}/image", stamp, camera.name, image)
+                continue
+            view = self.views[sensor]
+            capture = self._render_view(scene, view, rng, False)
+            yield DepthMessage(f"{view.name}/depth", stamp, view.name, capture.depth, view.depth_scale_mm)
+            yield ImageMessage(f"{view.name}/color", stamp, view.name, capture.color)
+
+    def clock_truth(self, index: int) -> dict[str, Any]:
+        """Per sensor: the stamps and the true capture times of session ``index`` (for converter tests)."""
+        truth: dict[str, dict[str, list[int]]] = {}
+        start = self.session_start_ns(index)
+        for stamp, _, kind, sensor, true_s in self._schedule(index):
+            name = self.cameras[sensor].name if kind == "internal" else self.views[sensor].name
+            entry = truth.setdefault(name, {"stamp_ns": [], "true_ns": []})
+            entry["stamp_ns"].append(stamp)
+            entry["true_ns"].append(start + round(true_s * 1e9))
+        return truth
