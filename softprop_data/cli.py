@@ -182,6 +182,12 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
     help="Depth (and registered colour) image size.",
 )
 @click.option(
+    "--fov-deg",
+    type=click.FloatRange(30.0, 170.0),
+    default=None,
+    help="Horizontal field of view of the internal cameras (default: each body's own, 100 to 140).",
+)
+@click.option(
     "--image-encoding",
     type=click.Choice(["raw", "png", "jpeg"]),
     default="raw",
@@ -203,6 +209,7 @@ def simulate(
     views: int,
     image_size: int,
     depth_size: tuple[int, int],
+    fov_deg: float | None,
     image_encoding: str,
     truth: bool,
     overwrite: bool,
@@ -226,6 +233,7 @@ def simulate(
         views=views,
         image_size=(image_size, image_size),
         depth_size=depth_size,
+        fov_deg=fov_deg,
     )
     written = run_simulation(
         config,
