@@ -272,5 +272,125 @@ def demo(output: Path, quick: bool, overwrite: bool) -> None:
     run_demo(output, quick=quick, overwrite=overwrite, echo=click.echo, progress=_progress)
 
 
+@main.command()
+@click.argument("sources", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), help="The softprop dataset to write.")
+@click.option(
+    "--mapping",
+    "mapping_path",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="Mapping file (default: mapping.toml in or beside the source).",
+)
+@click.option(
+    "--inspect",
+    is_flag=True,
+    help="List every topic or channel of SOURCE (type, count, rate, span) and print a starter mapping.",
+)
+@click.option(
+    "--lcm-types",
+    "lcm_types",
+    multiple=True,
+    type=click.Path(exists=True, path_type=Path),
+    help="With --inspect: .lcm type files (or folders) to decode an LCM log's channels.",
+)
+@click.option("--session-id", help="Session id of the one recording converted.")
+@click.option("--operator", help="Operator recorded for every session.")
+@click.option("--deformation", type=click.Choice(["free", "compliant"]), help="Deformation kind of every session.")
+@click.option("--body", "body_name", help="Body name (default: the mapping's).")
+@click.option(
+    "--body-size-mm", type=click.FloatRange(min=0.0, min_open=True), help="Body size in mm, for the relative error."
+)
+@click.option(
+    "--tolerance-ms",
+    type=click.FloatRange(min=0.0, min_open=True),
+    help="Largest stamp difference paired into a frame.",
+)
+@click.option(
+    "--image-encoding",
+    type=click.Choice(["raw", "png", "jpeg"]),
+    default="raw",
+    show_default=True,
+    help="How internal images are stored.",
+)
+@click.option(
+    "--on-error",
+    type=click.Choice(["fail", "skip"]),
+    default="fail",
+    show_default=True,
+    help="skip: leave bad messages out and report them.",
+)
+@click.option("--overwrite", is_flag=True, help="Replace OUTPUT if it exists.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result (or the inspection) as JSON.")
+def convert(
+    sources: tuple[Path, ...],
+    output: Path | None,
+    mapping_path: Path | None,
+    inspect: bool,
+    lcm_types: tuple[Path, ...],
+    session_id: str | None,
+    operator: str | None,
+    deformation: str | None,
+    body_name: str | None,
+    body_size_mm: float | None,
+    tolerance_ms: float | None,
+    image_encoding: str,
+    on_error: str,
+    overwrite: bool,
+    as_json: bool,
+) -> None:
+    """Convert recordings (ROS bags, LCM logs, raw or legacy DeepSoRo folders, or an export folder) to a dataset."""
+    from softprop_data.converters import ConvertOptions, inspect_source
+    from softprop_data.converters import convert as run_conversion
+    from softprop_data.converters.inspect import starter_mapping_text
+
+    if inspect:
+        if len(sources) != 1:
+            raise click.UsageError("--inspect takes exactly one SOURCE")
+        inspection = inspect_source(sources[0], type_paths=lcm_types)
+        if as_json:
+            _print_json(inspection.to_dict())
+            return
+        click.echo("topic\ttype\tcount\trate\tspan\tfirst_ns")
+        for line in inspection.lines():
+            click.echo(line)
+        click.echo("")
+        click.echo(starter_mapping_text(inspection), nl=False)
+        return
+    if output is None:
+        raise click.UsageError("give -o OUTPUT (or --inspect)")
+    if output.exists() and not overwrite:
+        raise click.UsageError(f"{output} already exists; pass --overwrite to replace it")
+    options = ConvertOptions(
+        on_error=on_error,  # type: ignore[arg-type]
+        session_id=session_id,
+        operator=operator,
+        deformation=deformation,  # type: ignore[arg-type]
+        body=body_name,
+        body_size_mm=body_size_mm,
+        tolerance_ms=tolerance_ms,
+        image_encoding=image_encoding,  # type: ignore[arg-type]
+    )
+    echo = None if as_json else click.echo
+    result = run_conversion(
+        sources, output, mapping_path=mapping_path, options=options, progress=_progress("convert", None), echo=echo
+    )
+    if as_json:
+        _print_json(
+            {
+                "output": str(result.path),
+                "frames": result.frames,
+                "fingerprint": result.fingerprint,
+                "sessions": {name: report.to_dict() for name, report in result.reports.items()},
+                "bad_messages": [vars(bad) for bad in result.bad_messages],
+            }
+        )
+        return
+    for bad in result.bad_messages:
+        click.echo(f"skipped: {bad.source}: topic {bad.topic!r} at {bad.time_ns}: {bad.reason}")
+    click.echo(
+        f"{result.path}: {result.frames} frames in {len(result.reports)} sessions, fingerprint {result.fingerprint}"
+    )
+
+
 if __name__ == "__main__":
     main()

@@ -47,6 +47,7 @@ __all__ = [
     "TagMapping",
     "ViewMapping",
     "default_sync",
+    "mapping_text",
     "read_mapping",
     "write_mapping",
 ]
@@ -338,20 +339,25 @@ def _compact_arrays(text: str) -> str:
     )
 
 
-def write_mapping(path: Path, mapping: CaptureMapping) -> None:
-    """Write ``mapping`` as TOML to ``path`` (through a temporary sibling, renamed at the end)."""
+def mapping_text(mapping: CaptureMapping, where: str = "mapping") -> str:
+    """``mapping`` as the TOML text of a mapping file."""
     try:
         document = _to_toml(mapping)
         text = tomli_w.dumps(document)
     except (TypeError, ValueError) as error:
-        raise SchemaError(f"{path}: cannot write the mapping ({error}); metadata must be JSON-serialisable") from error
+        raise SchemaError(f"{where}: cannot write the mapping ({error}); metadata must be JSON-serialisable") from error
     compact = _compact_arrays(text)
     if tomllib.loads(compact) == document:  # one matrix row per line, when that reads back the same
         text = compact
-    header = f"# softprop capture mapping {mapping.version}: see schemas/mapping-1.0.md\n\n"
+    return f"# softprop capture mapping {mapping.version}: see schemas/mapping-1.0.md\n\n" + text
+
+
+def write_mapping(path: Path, mapping: CaptureMapping) -> None:
+    """Write ``mapping`` as TOML to ``path`` (through a temporary sibling, renamed at the end)."""
+    text = mapping_text(mapping, str(path))
     temporary = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.partial")
     try:
-        temporary.write_text(header + text, encoding="utf-8")
+        temporary.write_text(text, encoding="utf-8")
         os.replace(temporary, path)
     except BaseException:
         temporary.unlink(missing_ok=True)

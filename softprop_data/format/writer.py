@@ -417,17 +417,21 @@ class SessionWriter:
         group.attrs["date"] = info.date
         group.attrs["deformation"] = info.deformation
         group.attrs["notes"] = info.notes
-        try:
-            group.attrs["metadata"] = json.dumps(dict(info.metadata), sort_keys=True)
-        except TypeError as error:
-            raise RecordError(
-                f"{writer._where}: session {info.id!r} metadata is not JSON-serialisable ({error})"
-            ) from error
+        self.set_metadata(info.metadata)
         self._time = _Column(group, "time_ns", np.int64)
         self._uid = _Column(group, "frame_uid", _STRING)
         self._images = {camera.name: self._image_column(camera) for camera in writer.cameras}
         self._clouds = {view.name: _ViewColumns(group, view, writer.compression_level) for view in writer.views}
         self._pose: dict[str, _Column] | None = None
+
+    def set_metadata(self, metadata: Mapping[str, Any]) -> None:
+        """Replace the session's metadata, e.g. with a report known only after its frames are written."""
+        try:
+            self._group.attrs["metadata"] = json.dumps(dict(metadata), sort_keys=True)
+        except TypeError as error:
+            raise RecordError(
+                f"{self._writer._where}: session {self.info.id!r} metadata is not JSON-serialisable ({error})"
+            ) from error
 
     def _image_column(self, camera: InternalCamera) -> _Column:
         images = self._group.require_group("images")

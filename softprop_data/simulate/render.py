@@ -61,7 +61,8 @@ class ExternalRender:
 
 @functools.cache
 def _pixel_grid(width: int, height: int) -> tuple[FloatArray, FloatArray]:
-    columns, rows = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    """Pixel centres at integer coordinates, the OpenCV and ROS CameraInfo convention."""
+    columns, rows = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
     return columns.reshape(-1), rows.reshape(-1)
 
 

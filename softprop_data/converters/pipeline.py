@@ -1,0 +1,499 @@
+"""The conversion pipeline: recordings + mapping -> records -> synchronised frames -> a softprop file.
+
+One recording becomes one session. A reader yields the recording's messages; the mapping says
+which topic is which camera or view; the synchroniser pairs them into frames; depth becomes a
+body-frame cloud; ``DatasetWriter`` writes, atomically, so a failure leaves the destination as
+it was. The pipeline streams: memory stays bounded however long the recording is.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from softprop_data.capture.depth import depth_to_points
+from softprop_data.capture.mapping import CaptureMapping, SessionMapping, read_mapping
+from softprop_data.capture.ply import read_ply
+from softprop_data.capture.records import (
+    CameraInfo,
+    CameraInfoMessage,
+    CloudMessage,
+    DepthMessage,
+    EncodedImage,
+    ImageMessage,
+    Message,
+    PoseMessage,
+)
+from softprop_data.converters.base import BadMessage, OnError, ReaderOptions, SourceReader, sha256_of_paths
+from softprop_data.converters.sync import Synchroniser, SyncReport
+from softprop_data.errors import ConversionError
+from softprop_data.format.imagecodec import decode_image
+from softprop_data.format.records import (
+    Body,
+    BodyPose,
+    ExternalView,
+    Frame,
+    InternalCamera,
+    Normalization,
+    Registration,
+    SessionInfo,
+    SourceInfo,
+    ViewCloud,
+)
+from softprop_data.format.writer import DatasetWriter
+
+__all__ = ["ConversionResult", "ConvertOptions", "SessionPlan", "convert", "plan_conversion"]
+
+MAPPING_FILE = "mapping.toml"
+Matrix = npt.NDArray[np.floating[Any]]
+
+
+@dataclass(frozen=True)
+class ConvertOptions:
+    """Choices a curator makes on the command line; None keeps what the mapping says."""
+
+    on_error: OnError = "fail"
+    session_id: str | None = None
+    operator: str | None = None
+    deformation: Literal["free", "compliant"] | None = None
+    body: str | None = None
+    body_size_mm: float | None = None
+    tolerance_ms: float | None = None
+    image_encoding: Literal["raw", "png", "jpeg"] = "raw"
+
+
+@dataclass(frozen=True)
+class SessionPlan:
+    """One recording to convert into one session."""
+
+    path: Path
+    session: SessionMapping
+
+
+@dataclass(frozen=True)
+class ConversionResult:
+    path: Path
+    fingerprint: str
+    frames: int
+    reports: dict[str, SyncReport]
+    bad_messages: tuple[BadMessage, ...] = ()
+
+
+@dataclass
+class _Calibration:
+    cameras: list[InternalCamera] = field(default_factory=list)
+    views: list[ExternalView] = field(default_factory=list)
+
+
+def plan_conversion(
+    sources: Sequence[Path], mapping_path: Path | None = None
+) -> tuple[CaptureMapping, Path, list[SessionPlan]]:
+    """The mapping and the sessions to convert.
+
+    An export folder (one holding ``mapping.toml``) converts every session its mapping lists.
+    Otherwise each source is one recording, described by ``mapping_path`` or by a
+    ``mapping.toml`` beside it; its session comes from the mapping entry naming that recording,
+    or is named after the file.
+    """
+    if not sources:
+        raise ConversionError("no source given; name a recording or an export folder")
+    for source in sources:
+        if not source.exists():
+            raise ConversionError(f"{source}: no such file or folder; check the path")
+    if mapping_path is None and len(sources) == 1 and (sources[0] / MAPPING_FILE).is_file():
+        folder = sources[0]
+        mapping = read_mapping(folder / MAPPING_FILE)
+        return mapping, folder, [SessionPlan(folder / session.recording, session) for session in mapping.sessions]
+    if mapping_path is None:
+        found = {source.parent / MAPPING_FILE for source in sources if (source.parent / MAPPING_FILE).is_file()}
+        if len(found) != 1:
+            raise ConversionError(
+                f"{sources[0]}: no mapping file; pass --mapping FILE (softprop-data convert --inspect {sources[0]} "
+                "prints a starter one)"
+            )
+        mapping_path = found.pop()
+    mapping = read_mapping(mapping_path)
+    by_recording = {(mapping_path.parent / session.recording).resolve(): session for session in mapping.sessions}
+    plans = []
+    for source in sources:
+        session = by_recording.get(source.resolve())
+        if session is None:
+            default = mapping.sessions[0] if mapping.sessions else None
+            session = SessionMapping(
+                id=source.stem or source.name,
+                recording=source.name,
+                deformation=default.deformation if default else "free",
+            )
+        plans.append(SessionPlan(source, session))
+    return mapping, mapping_path.parent, plans
+
+
+def _open_reader(path: Path, mapping: CaptureMapping, options: ReaderOptions) -> SourceReader:
+    from softprop_data.converters import open_reader
+
+    return open_reader(path, mapping.source.kind, options)
+
+
+def _rigid_inverse(matrix: Matrix) -> npt.NDArray[np.float64]:
+    inverse = np.eye(4)
+    rotation = np.asarray(matrix[:3, :3], dtype=np.float64)
+    inverse[:3, :3] = rotation.T
+    inverse[:3, 3] = -rotation.T @ np.asarray(matrix[:3, 3], dtype=np.float64)
+    return inverse
+
+
+class _SessionConverter:
+    """Converts one recording: checks its topics, reads calibration, then streams frames."""
+
+    def __init__(
+        self, plan: SessionPlan, mapping: CaptureMapping, options: ConvertOptions, bad: list[BadMessage]
+    ) -> None:
+        self.plan = plan
+        self.mapping = mapping
+        self.options = options
+        self.where = str(plan.path)
+        reader_options = ReaderOptions(mapping.source.length_unit, options.on_error, bad.append)
+        self.bad = bad
+        self.reader = _open_reader(plan.path, mapping, reader_options)
+
+    # -- topics and calibration ---------------------------------------------------------------
+
+    def required_topics(self) -> dict[str, str]:
+        """topic -> what it is, for every topic the mapping asks of this recording."""
+        topics = {}
+        for camera in self.mapping.cameras:
+            topics[camera.image] = f"camera {camera.name} images"
+            topics[camera.camera_info] = f"camera {camera.name} calibration"
+        for view in self.mapping.views:
+            topics[view.camera_info] = f"view {view.name} calibration"
+            if view.cloud is not None and not view.depth:
+                topics[view.cloud] = f"view {view.name} clouds"
+            else:
+                topics[view.depth] = f"view {view.name} depth"
+            if view.color is not None:
+                topics[view.color] = f"view {view.name} colour"
+        if self.mapping.body.pose.topic is not None:
+            topics[self.mapping.body.pose.topic] = "body pose"
+        return topics
+
+    def check_topics(self) -> None:
+        available = {info.topic for info in self.reader.topics()}
+        for topic, meaning in self.required_topics().items():
+            if topic not in available:
+                raise ConversionError(
+                    f"{self.where}: topic {topic!r} ({meaning}) named in the mapping is not in the recording; "
+                    f"it has {', '.join(sorted(available)) or 'no topics'}; fix the mapping"
+                )
+
+    def calibration(self) -> _Calibration:
+        wanted = {camera.camera_info for camera in self.mapping.cameras} | {
+            view.camera_info for view in self.mapping.views
+        }
+        infos: dict[str, CameraInfo] = {}
+        for message in self.reader.messages(sorted(wanted)):
+            if isinstance(message, CameraInfoMessage) and message.stream not in infos:
+                infos[message.stream] = message.info
+                if len(infos) == len(wanted):
+                    break
+        missing = sorted(wanted - set(infos))
+        if missing:
+            raise ConversionError(f"{self.where}: no camera info message on {', '.join(missing)}; record calibration")
+        calibration = _Calibration()
+        for camera in self.mapping.cameras:
+            info = infos[camera.camera_info]
+            calibration.cameras.append(
+                InternalCamera(
+                    camera.name,
+                    np.asarray(info.intrinsics),
+                    (info.width, info.height),
+                    np.asarray(camera.T_body_camera),
+                    np.asarray(info.distortion, dtype=np.float64).reshape(-1),
+                    _distortion_model(info.distortion_model),
+                )
+            )
+        for view in self.mapping.views:
+            info = infos[view.camera_info]
+            registration = Registration(view.registration.method, view.registration.fitness, view.registration.rmse_mm)
+            calibration.views.append(
+                ExternalView(
+                    view.name,
+                    np.asarray(info.intrinsics),
+                    (info.width, info.height),
+                    np.asarray(view.T_world_view),
+                    view.depth_scale_mm,
+                    np.asarray(info.distortion, dtype=np.float64).reshape(-1),
+                    registration,
+                )
+            )
+        return calibration
+
+    # -- frames -------------------------------------------------------------------------------
+
+    def _synchroniser(self) -> Synchroniser:
+        cameras = [camera.image for camera in self.mapping.cameras]
+        anchor = self.mapping.sync.reference if self.mapping.sync.reference in cameras else cameras[0]
+        optional = []
+        for view in self.mapping.views:
+            optional.append(view.depth if view.depth else view.cloud or "")
+            if view.color is not None:
+                optional.append(view.color)
+        required = list(cameras)
+        if self.mapping.body.pose.topic is not None:
+            required.append(self.mapping.body.pose.topic)
+        tolerance = (
+            self.options.tolerance_ms if self.options.tolerance_ms is not None else self.mapping.sync.tolerance_ms
+        )
+        return Synchroniser(anchor, required, [topic for topic in optional if topic], round(tolerance * 1e6))
+
+    def _monotonic(self, messages: Iterator[Message]) -> Iterator[Message]:
+        last: dict[str, int] = {}
+        for message in messages:
+            previous = last.get(message.stream)
+            if previous is not None and message.time_ns < previous:
+                problem = (
+                    f"{self.where}: topic {message.stream!r}: timestamps go backwards ({previous} then "
+                    f"{message.time_ns} ns); fix the recording's clock or pass --on-error skip"
+                )
+                if self.options.on_error == "fail":
+                    raise ConversionError(problem)
+                self.bad.append(BadMessage(self.where, message.stream, message.time_ns, "timestamp goes backwards"))
+                continue
+            last[message.stream] = message.time_ns
+            yield message
+
+    def frames(self, calibration: _Calibration, progress: Callable[[int], None] | None) -> Iterator[Frame]:
+        self.synchroniser = sync = self._synchroniser()
+        for message in self._monotonic(self.reader.messages(sync.streams)):
+            if progress is not None and message.stream == sync.anchor:
+                progress(1)
+            for synced in sync.push(message):
+                yield self._frame(synced.time_ns, synced.messages, calibration)
+        for synced in sync.finish():
+            yield self._frame(synced.time_ns, synced.messages, calibration)
+
+    def _body_pose(self, messages: dict[str, Message]) -> tuple[npt.NDArray[np.float64], BodyPose | None]:
+        pose = self.mapping.body.pose
+        if pose.topic is not None:
+            tracked = messages[pose.topic]
+            if not isinstance(tracked, PoseMessage):
+                raise ConversionError(
+                    f"{self.where}: topic {pose.topic!r} carries {type(tracked).__name__}, not a pose"
+                )
+            matrix = np.asarray(tracked.matrix, dtype=np.float64)
+            return matrix, BodyPose(matrix, "tf")
+        if pose.source == "static" and pose.T_world_body is not None:
+            return np.asarray(pose.T_world_body, dtype=np.float64), None
+        raise ConversionError(
+            f"{self.where}: the mapping's body pose comes from tags, which needs tag detection (capture geometry); "
+            "until then give body.pose.topic (a tracked pose) or source = 'static' with T_world_body"
+        )
+
+    def _frame(self, time_ns: int, messages: dict[str, Message], calibration: _Calibration) -> Frame:
+        images = {}
+        for camera in self.mapping.cameras:
+            message = messages[camera.image]
+            if not isinstance(message, ImageMessage):
+                raise ConversionError(
+                    f"{self.where}: topic {camera.image!r} carries {type(message).__name__}, not images"
+                )
+            images[camera.name] = message.image
+        world_body, body_pose = self._body_pose(messages)
+        body_world = _rigid_inverse(world_body)
+        clouds = {}
+        for view, record in zip(self.mapping.views, calibration.views, strict=True):
+            cloud = self._view_cloud(view.depth or view.cloud or "", view.color, messages, record, body_world)
+            if cloud is not None:
+                clouds[view.name] = cloud
+        return Frame(time_ns=time_ns, images=images, clouds=clouds, pose=body_pose)
+
+    def _view_cloud(
+        self,
+        topic: str,
+        color_topic: str | None,
+        messages: dict[str, Message],
+        view: ExternalView,
+        body_world: npt.NDArray[np.float64],
+    ) -> ViewCloud | None:
+        message = messages.get(topic)
+        if message is None:
+            return None
+        body_view = body_world @ np.asarray(view.extrinsics, dtype=np.float64)
+        colors = None
+        if isinstance(message, DepthMessage):
+            projection = depth_to_points(message.depth, message.depth_scale_mm, np.asarray(view.intrinsics))
+            points = projection.points
+            color_message = messages.get(color_topic) if color_topic is not None else None
+            if isinstance(color_message, ImageMessage):
+                color_image = self._pixels(color_message)
+                if color_image.shape[:2] == np.asarray(message.depth).shape[:2]:
+                    colors = color_image[projection.rows, projection.columns]
+        elif isinstance(message, CloudMessage):
+            points = np.asarray(message.points, dtype=np.float64)
+            colors = message.colors
+        else:
+            raise ConversionError(
+                f"{self.where}: topic {topic!r} carries {type(message).__name__}, not depth or clouds"
+            )
+        if len(points) == 0:
+            return None
+        body_points = points @ body_view[:3, :3].T + body_view[:3, 3]
+        return ViewCloud(body_points.astype(np.float32), colors=colors)
+
+    def _pixels(self, message: ImageMessage) -> npt.NDArray[np.uint8]:
+        if isinstance(message.image, EncodedImage):
+            pixels = decode_image(message.image.data)
+            if pixels is None:
+                raise ConversionError(
+                    f"{self.where}: topic {message.stream!r} at {message.time_ns} ns: image does not decode"
+                )
+            return pixels
+        return np.asarray(message.image)
+
+    def close(self) -> None:
+        self.reader.close()
+
+
+def _distortion_model(name: str) -> str:
+    known = {"plumb_bob", "rational_polynomial", "equidistant", "none"}
+    return name if name in known else "plumb_bob" if name in ("", "radtan") else "none"
+
+
+def _body(mapping: CaptureMapping, folder: Path, options: ConvertOptions) -> Body:
+    prototype = read_ply(folder / mapping.body.prototype).points
+    rest = read_ply(folder / mapping.body.rest_shape) if mapping.body.rest_shape else None
+    return Body(
+        name=options.body or mapping.body.name,
+        size_mm=options.body_size_mm or mapping.body.size_mm,
+        prototype=np.asarray(prototype, dtype=np.float32),
+        rest_shape=None if rest is None else np.asarray(rest.points, dtype=np.float32),
+        rest_faces=None if rest is None or rest.faces is None else np.asarray(rest.faces, dtype=np.int32),
+    )
+
+
+def _session_info(plan: SessionPlan, options: ConvertOptions, report: SyncReport | None, single: bool) -> SessionInfo:
+    session = plan.session
+    metadata = dict(session.metadata)
+    if session.capture_metadata:
+        metadata["capture"] = dict(session.capture_metadata)
+    metadata["source"] = plan.path.name
+    if report is not None:
+        metadata["sync"] = report.to_dict()
+    return SessionInfo(
+        id=(options.session_id if single and options.session_id else session.id),
+        deformation=options.deformation or session.deformation,
+        operator=options.operator if options.operator is not None else session.operator,
+        date=session.date,
+        notes=session.notes,
+        metadata=metadata,
+    )
+
+
+def _same_calibration(first: _Calibration, other: _Calibration, where: str) -> None:
+    pairs: list[tuple[InternalCamera | ExternalView, InternalCamera | ExternalView]] = [
+        *zip(first.cameras, other.cameras, strict=True),
+        *zip(first.views, other.views, strict=True),
+    ]
+    for a, b in pairs:
+        if a.resolution != b.resolution or not np.allclose(a.intrinsics, b.intrinsics):
+            raise ConversionError(
+                f"{where}: calibration of {a.name} differs from the first session's; convert the sessions separately"
+            )
+
+
+def _source_sha256(plans: Sequence[SessionPlan], mapping_file: Path | None) -> str:
+    """sha256 over the mapping file and every recording, in session order."""
+    digest = hashlib.sha256()
+    if mapping_file is not None and mapping_file.is_file():
+        digest.update(mapping_file.read_bytes())
+    for plan in plans:
+        digest.update(sha256_of_paths([plan.path]).encode("ascii"))
+    return digest.hexdigest()
+
+
+def _no_frames_error(where: str, report: SyncReport) -> ConversionError:
+    others = [stream for stream in report.streams if stream.required and stream.stream != report.anchor]
+    worst = min(others, key=lambda stream: stream.used, default=None)
+    detail = "the anchor stream has no messages"
+    if worst is not None:
+        detail = f"stream {worst.stream!r} matched {worst.used} of {worst.messages} messages"
+        if worst.closest_miss_ms is not None:
+            detail += f", its nearest came {worst.closest_miss_ms:.3f} ms from an anchor"
+    return ConversionError(
+        f"{where}: no frame matched within {report.tolerance_ms:g} ms of {report.anchor!r} ({detail}); "
+        "check the streams' clocks or raise --tolerance-ms"
+    )
+
+
+def convert(
+    sources: Sequence[str | os.PathLike[str]],
+    output: str | os.PathLike[str],
+    *,
+    mapping_path: str | os.PathLike[str] | None = None,
+    options: ConvertOptions | None = None,
+    progress: Callable[[int], None] | None = None,
+    echo: Callable[[str], None] | None = None,
+) -> ConversionResult:
+    """Convert recordings (or one export folder) into the softprop dataset ``output``."""
+    options = options or ConvertOptions()
+    given_mapping = None if mapping_path is None else Path(mapping_path)
+    mapping, folder, plans = plan_conversion([Path(source) for source in sources], given_mapping)
+    source = SourceInfo(mapping.source.kind, _source_sha256(plans, given_mapping or folder / MAPPING_FILE))
+    if options.session_id is not None and len(plans) != 1:
+        raise ConversionError(f"--session-id names one session, but {len(plans)} recordings were given; drop it")
+    bad: list[BadMessage] = []
+    reports: dict[str, SyncReport] = {}
+    writer: DatasetWriter | None = None
+    first_calibration: _Calibration | None = None
+    try:
+        for plan in plans:
+            converter = _SessionConverter(plan, mapping, options, bad)
+            try:
+                converter.check_topics()
+                calibration = converter.calibration()
+                if writer is None:
+                    first_calibration = calibration
+                    writer = DatasetWriter(
+                        Path(output),
+                        body=_body(mapping, folder, options),
+                        cameras=calibration.cameras,
+                        views=calibration.views,
+                        normalization=Normalization(
+                            np.asarray(mapping.body.normalization_center), mapping.body.normalization_scale
+                        ),
+                        source=source,
+                        image_encoding=options.image_encoding,
+                    ).open()
+                elif first_calibration is not None:
+                    _same_calibration(first_calibration, calibration, str(plan.path))
+                info = _session_info(plan, options, None, len(plans) == 1)
+                with writer.session(info) as session:
+                    for frame in converter.frames(calibration, progress):
+                        session.append(frame)
+                    report = converter.synchroniser.report()
+                    if session.frame_count == 0:
+                        raise _no_frames_error(str(plan.path), report)
+                    session.set_metadata(_session_info(plan, options, report, len(plans) == 1).metadata)
+                reports[info.id] = report
+                if echo is not None:
+                    echo(f"{plan.path}: session {info.id}")
+                    for line in report.lines():
+                        echo("  " + line)
+            finally:
+                converter.close()
+        if writer is None:
+            raise ConversionError(f"{folder}: the mapping lists no session to convert")
+        fingerprint = writer.fingerprint
+        frames = writer.frame_count
+        path = writer.close()
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    return ConversionResult(path, fingerprint, frames, reports, tuple(bad))

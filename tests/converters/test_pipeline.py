@@ -1,0 +1,165 @@
+"""convert(): the simulator's exports come back as the same dataset from every recording format."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from softprop_data.cli import main
+from softprop_data.converters import ConvertOptions, convert
+from softprop_data.errors import ConversionError
+from softprop_data.format import open_dataset, validate
+from softprop_data.simulate import SimulationConfig, simulate
+
+FORMATS = ["raw", "rosbag1", "rosbag2", "mcap", "lcm"]
+CONFIG = SimulationConfig("balloon", frames=10, sessions=2, seed=3, views=2, image_size=(16, 16), depth_size=(40, 30))
+
+
+@pytest.fixture(scope="module")
+def exports(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("exports")
+    return {fmt: simulate(CONFIG, root / fmt, fmt) for fmt in FORMATS}  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def converted(exports: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("converted")
+    return {fmt: convert([folder], root / f"{fmt}.h5").path for fmt, folder in exports.items()}
+
+
+def summary(path: Path) -> dict[str, object]:
+    with open_dataset(path) as dataset:
+        return {
+            "uids": dataset.frame_uids(),
+            "times": [dataset.frame_ref(i).time_ns for i in range(len(dataset))],
+            "present": [[dataset.cloud(view, i) is not None for view in dataset.views] for i in range(len(dataset))],
+            "counts": [
+                [len(c) if (c := dataset.cloud(view, i)) is not None else 0 for view in dataset.views]
+                for i in range(len(dataset))
+            ],
+        }
+
+
+def test_every_export_format_converts_to_a_valid_dataset(converted: dict[str, Path]) -> None:
+    for path in converted.values():
+        assert validate(path) == []
+
+
+@pytest.mark.parametrize("fmt", FORMATS[1:])
+def test_every_format_gives_the_same_frames_clouds_and_images_as_raw(converted: dict[str, Path], fmt: str) -> None:
+    assert summary(converted[fmt]) == summary(converted["raw"])
+    with open_dataset(converted[fmt]) as dataset, open_dataset(converted["raw"]) as reference:
+        for index in range(len(dataset)):
+            assert dataset.images(index)["cam0"].tobytes() == reference.images(index)["cam0"].tobytes()
+            for view in dataset.views:
+                a, b = dataset.cloud(view, index), reference.cloud(view, index)
+                if a is not None and b is not None:
+                    np.testing.assert_allclose(a, b, atol=1e-3)
+
+
+def test_frames_are_the_internal_camera_frames_that_arrived(
+    converted: dict[str, Path], exports: dict[str, Path]
+) -> None:
+    with h5py.File(exports["raw"] / "truth.h5") as truth, open_dataset(converted["raw"]) as dataset:
+        stamps = truth["s01/cam0/stamp_ns"][()]
+        assert [dataset.frame_ref(i).time_ns for i in dataset.session_range("s01")] == sorted(stamps.tolist())
+
+
+def test_each_frame_has_at_most_one_view_of_the_alternating_kinects(converted: dict[str, Path]) -> None:
+    present = np.asarray(summary(converted["raw"])["present"])
+    assert present.sum(axis=1).max() <= 1
+    assert present[:, 0].any() and present[:, 1].any()
+
+
+def test_the_sync_report_is_stored_with_each_session(converted: dict[str, Path]) -> None:
+    with open_dataset(converted["lcm"]) as dataset:
+        report = dataset.sessions["s01"].metadata["sync"]
+        assert report["frames"] == dataset.session_frame_count("s01")
+    assert {stream["stream"] for stream in report["streams"]} >= {"CAM0_IMAGE"}
+
+
+def test_convert_prints_the_sync_report_and_refuses_an_existing_output(
+    exports: dict[str, Path], tmp_path: Path
+) -> None:
+    output = tmp_path / "out.h5"
+    first = CliRunner().invoke(main, ["convert", str(exports["raw"]), "-o", str(output)])
+    assert first.exit_code == 0, first.output
+    assert "sync on" in first.output and "skew median" in first.output
+    again = CliRunner().invoke(main, ["convert", str(exports["raw"]), "-o", str(output)])
+    assert again.exit_code == 2
+
+
+def test_inspect_lists_topics_and_prints_a_starter_mapping(exports: dict[str, Path]) -> None:
+    recording = exports["rosbag1"] / "s01.bag"
+    result = CliRunner().invoke(main, ["convert", "--inspect", str(recording)])
+    assert result.exit_code == 0, result.output
+    assert "/cam0/image\tsensor_msgs/msg/Image" in result.output
+    assert "[cameras.cam0]" in result.output and "[views.kinect0]" in result.output
+
+
+def test_options_override_the_mapping(exports: dict[str, Path], tmp_path: Path) -> None:
+    options = ConvertOptions(session_id="morning", operator="zoe", deformation="free", body="ball", body_size_mm=300.0)
+    result = convert(
+        [exports["raw"] / "s02"], tmp_path / "one.h5", mapping_path=exports["raw"] / "mapping.toml", options=options
+    )
+    with open_dataset(result.path) as dataset:
+        assert list(dataset.sessions) == ["morning"]
+        info = dataset.sessions["morning"]
+        assert (info.operator, info.deformation) == ("zoe", "free")
+        assert (dataset.body.name, dataset.body.size_mm) == ("ball", 300.0)
+
+
+def _copy_export(source: Path, target: Path) -> Path:
+    import shutil
+
+    shutil.copytree(source, target)
+    return target
+
+
+def test_a_topic_missing_from_the_recording_is_named(exports: dict[str, Path], tmp_path: Path) -> None:
+    folder = _copy_export(exports["raw"], tmp_path / "raw")
+    mapping = folder / "mapping.toml"
+    mapping.write_text(mapping.read_text().replace('image = "cam0/image"', 'image = "cam9/image"'))
+    with pytest.raises(ConversionError, match=r"topic 'cam9/image' \(camera cam0 images\).*not in the recording"):
+        convert([folder], tmp_path / "x.h5")
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_timestamps_going_backwards_are_refused_or_skipped(exports: dict[str, Path], tmp_path: Path) -> None:
+    folder = _copy_export(exports["raw"], tmp_path / "raw")
+    index = folder / "s01" / "streams" / "kinect0" / "depth" / "index.csv"
+    rows = list(csv.reader(index.open()))
+    rows[2], rows[3] = rows[3], rows[2]
+    with index.open("w", newline="") as handle:
+        csv.writer(handle).writerows(rows)
+    with pytest.raises(ConversionError, match=r"kinect0/depth.*timestamps go backwards"):
+        convert([folder], tmp_path / "x.h5")
+    result = convert([folder], tmp_path / "y.h5", options=ConvertOptions(on_error="skip"))
+    assert [bad.reason for bad in result.bad_messages] == ["timestamp goes backwards"]
+
+
+def test_no_frame_within_the_tolerance_names_the_stream(exports: dict[str, Path], tmp_path: Path) -> None:
+    folder = _copy_export(exports["raw"], tmp_path / "raw")
+    mapping = folder / "mapping.toml"
+    text = mapping.read_text()
+    extra = '\n[cameras.cam1]\nimage = "kinect0/color"\ncamera_info = "kinect0/camera_info"\nframe_id = "kinect0"\n'
+    extra += (
+        "T_body_camera = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]\n"
+    )
+    text = text.replace('cameras = ["cam0"]', 'cameras = ["cam0", "cam1"]') + extra
+    mapping.write_text(text)
+    with pytest.raises(ConversionError, match=r"no frame matched within 0.001 ms.*'kinect0/color' matched 0"):
+        convert([folder], tmp_path / "x.h5", options=ConvertOptions(tolerance_ms=0.001))
+
+
+def test_the_json_result_lists_sessions_and_the_fingerprint(exports: dict[str, Path], tmp_path: Path) -> None:
+    result = CliRunner().invoke(main, ["convert", str(exports["mcap"]), "-o", str(tmp_path / "m.h5"), "--json"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output)
+    assert set(report["sessions"]) == {"s01", "s02"} and len(report["fingerprint"]) == 64
