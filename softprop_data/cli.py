@@ -313,6 +313,12 @@ def demo(output: Path, quick: bool, overwrite: bool) -> None:
     help="How internal images are stored.",
 )
 @click.option(
+    "--raw-pattern",
+    type=click.Choice(["rgbd"]),
+    help="Read a raw folder without capture.json by a preset pattern: "
+    "rgbd = color/*.jpg, depth/*.png, camera_primesense.json.",
+)
+@click.option(
     "--on-error",
     type=click.Choice(["fail", "skip"]),
     default="fail",
@@ -334,6 +340,7 @@ def convert(
     body_size_mm: float | None,
     tolerance_ms: float | None,
     image_encoding: str,
+    raw_pattern: str | None,
     on_error: str,
     overwrite: bool,
     as_json: bool,
@@ -342,6 +349,7 @@ def convert(
     from softprop_data.converters import ConvertOptions, inspect_source
     from softprop_data.converters import convert as run_conversion
     from softprop_data.converters.inspect import starter_mapping_text
+    from softprop_data.converters.raw import RawPattern
 
     if inspect:
         if len(sources) != 1:
@@ -369,6 +377,7 @@ def convert(
         body_size_mm=body_size_mm,
         tolerance_ms=tolerance_ms,
         image_encoding=image_encoding,  # type: ignore[arg-type]
+        raw_pattern=RawPattern.rgbd() if raw_pattern == "rgbd" else None,
     )
     echo = None if as_json else click.echo
     result = run_conversion(

@@ -1,7 +1,8 @@
 """``softprop-data demo``: the main job end to end on the simulator, stage by stage.
 
 Stages so far: simulate a balloon capture (one camera, compliant deformation, occluding hands)
-and a toy capture (five cameras, free deformation, tags), validate both, and summarise them.
+and a toy capture (five cameras, free deformation, tags), validate both, and summarise them;
+then record the balloon as a ROS2 bag, as a rig would, and convert it back with its sync report.
 Each stage's output is kept under the demo folder; a rerun resumes from the finished stages.
 """
 
@@ -9,9 +10,10 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
+from softprop_data.converters import convert
 from softprop_data.errors import SoftPropError
 from softprop_data.format.info import describe, summary_text
 from softprop_data.format.reader import attribute_text, open_hdf5
@@ -52,6 +54,25 @@ def _already_done(path: Path, config: SimulationConfig) -> bool:
     return same and not validate(path)
 
 
+def _convert_stage(
+    folder: Path, config: SimulationConfig, echo: Echo, progress: ProgressFactory, overwrite: bool
+) -> Path:
+    """Record the balloon as a rosbag2 export, as a rig would, and convert it back."""
+    recording = replace(config, frames=min(config.frames, 120), sessions=2)
+    export = folder / "balloon-rosbag2"
+    output = folder / "balloon-from-rosbag2.h5"
+    echo(f"[3] record the balloon as ROS2 bags ({recording.frames} frames) and convert them back")
+    if output.exists() and not overwrite and not validate(output):
+        echo(f"    {output} is already done (use --overwrite to make it again)")
+        return output
+    simulate(recording, export, "rosbag2", overwrite=True, progress=progress("record rosbag2", recording.frames))
+    result = convert(
+        [export], output, progress=progress("convert", recording.frames), echo=lambda line: echo("    " + line)
+    )
+    echo(f"    wrote {output}: {result.frames} frames, fingerprint {result.fingerprint[:16]}...")
+    return output
+
+
 def run_demo(folder: Path, *, quick: bool, overwrite: bool, echo: Echo, progress: ProgressFactory) -> DemoResult:
     started = time.perf_counter()
     folder.mkdir(parents=True, exist_ok=True)
@@ -71,6 +92,7 @@ def run_demo(folder: Path, *, quick: bool, overwrite: bool, echo: Echo, progress
             raise SoftPropError(f"{path}: the simulator wrote an invalid dataset: {problems[0]}; please report this")
         echo(f"    validate: {path} is a valid softprop dataset")
         echo("    " + summary_text(describe(path)).replace("\n", "\n    "))
+    datasets["balloon-from-rosbag2"] = _convert_stage(folder, demo_configs(quick)["balloon"], echo, progress, overwrite)
     seconds = time.perf_counter() - started
     echo(f"demo finished in {seconds:.1f} s; everything is under {folder}/")
     return DemoResult(folder, datasets, seconds)

@@ -58,12 +58,25 @@ def test_the_quick_demo_simulates_validates_summarises_and_resumes(tmp_path: Pat
     folder = tmp_path / "demo"
     first = CliRunner().invoke(main, ["demo", "-o", str(folder), "--quick"])
     assert first.exit_code == 0, first.output
-    for expected in ("simulate balloon", "simulate toy", "valid softprop dataset", "fingerprint", "compliant", "free"):
+    for expected in (
+        "simulate balloon",
+        "simulate toy",
+        "valid softprop dataset",
+        "fingerprint",
+        "compliant",
+        "free",
+        "sync on",
+    ):
         assert expected in first.output
-    assert sorted(path.name for path in folder.iterdir()) == ["balloon.h5", "toy.h5"]
+    assert sorted(path.name for path in folder.iterdir()) == [
+        "balloon-from-rosbag2.h5",
+        "balloon-rosbag2",
+        "balloon.h5",
+        "toy.h5",
+    ]
     second = CliRunner().invoke(main, ["demo", "-o", str(folder), "--quick"])
     assert second.exit_code == 0
-    assert second.output.count("already done") == 2
+    assert second.output.count("already done") == 3
 
 
 @pytest.mark.parametrize("fmt", ["raw", "rosbag1", "rosbag2", "mcap", "lcm"])

@@ -55,7 +55,7 @@ __all__ = [
 MAPPING_VERSION = "1.0.0"
 """The version of the mapping format this module writes; it reads every 1.0.x."""
 
-SourceKind = Literal["rosbag1", "rosbag2", "lcm", "raw"]
+SourceKind = Literal["rosbag1", "rosbag2", "lcm", "raw", "deepsoro"]
 Storage = Literal["sqlite3", "mcap"]
 LengthUnit = Literal["mm", "m"]
 Deformation = Literal["free", "compliant"]

@@ -17,7 +17,7 @@ import re
 from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, cast
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -29,7 +29,6 @@ from softprop_data.capture.mapping import (
     CaptureMapping,
     RegistrationMapping,
     SessionMapping,
-    SourceKind,
     SourceMapping,
     StreamMapping,
     ViewMapping,
@@ -292,7 +291,7 @@ def default_mapping(
     )
     return CaptureMapping(
         source=SourceMapping(
-            kind=cast(SourceKind, "deepsoro"),
+            kind="deepsoro",
             sha256=sha256 if sha256 is not None else sha256_of_paths([folder]),
             length_unit="m",
             generator="DeepSoRo legacy folder (in/, ex/)",

@@ -32,10 +32,12 @@ from softprop_data.capture.records import (
     PoseMessage,
 )
 from softprop_data.converters.base import BadMessage, OnError, ReaderOptions, SourceReader, sha256_of_paths
+from softprop_data.converters.raw import RawPattern
 from softprop_data.converters.sync import Synchroniser, SyncReport
 from softprop_data.errors import ConversionError
 from softprop_data.format.imagecodec import decode_image
 from softprop_data.format.records import (
+    NAME_PATTERN,
     Body,
     BodyPose,
     ExternalView,
@@ -67,6 +69,8 @@ class ConvertOptions:
     body_size_mm: float | None = None
     tolerance_ms: float | None = None
     image_encoding: Literal["raw", "png", "jpeg"] = "raw"
+    raw_pattern: RawPattern | None = None  # how to read an ad-hoc folder of image files
+    prototype_points: int = 2048  # where the body's prototype must be made from the first cloud
 
 
 @dataclass(frozen=True)
@@ -111,6 +115,14 @@ def plan_conversion(
         folder = sources[0]
         mapping = read_mapping(folder / MAPPING_FILE)
         return mapping, folder, [SessionPlan(folder / session.recording, session) for session in mapping.sessions]
+    beside = {source.parent / MAPPING_FILE for source in sources if (source.parent / MAPPING_FILE).is_file()}
+    if mapping_path is None and not beside and len(sources) == 1 and _is_legacy(sources[0]):
+        from softprop_data.converters.deepsoro import default_mapping
+
+        mapping = default_mapping(
+            sources[0], session=sources[0].name if NAME_PATTERN.fullmatch(sources[0].name) else "s01"
+        )
+        return mapping, sources[0], [SessionPlan(sources[0], mapping.sessions[0])]
     if mapping_path is None:
         found = {source.parent / MAPPING_FILE for source in sources if (source.parent / MAPPING_FILE).is_file()}
         if len(found) != 1:
@@ -135,9 +147,36 @@ def plan_conversion(
     return mapping, mapping_path.parent, plans
 
 
-def _open_reader(path: Path, mapping: CaptureMapping, options: ReaderOptions) -> SourceReader:
+def _is_legacy(path: Path) -> bool:
+    return path.is_dir() and (path / "in").is_dir() and (path / "ex").is_dir()
+
+
+def _legacy_intrinsics(folder: Path, mapping: CaptureMapping) -> dict[str, CameraInfo]:
+    """Legacy folders carry no calibration: nominal pinholes (90 degrees inside, Kinect v1 outside)."""
+    first = next(iter(sorted((folder / "in").glob("*.npy"))), None)
+    if first is None:
+        raise ConversionError(f"{folder}/in: no .npy images; a legacy DeepSoRo folder holds in/0.npy, in/1.npy, ...")
+    shape = np.load(first, mmap_mode="r", allow_pickle=False).shape
+    height, width = (shape[1], shape[2]) if len(shape) == 3 and shape[0] == 15 else (shape[0], shape[1])
+    focal = width / 2.0  # tan(45 degrees) = 1
+    inside = np.array([[focal, 0.0, (width - 1) / 2.0], [0.0, focal, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+    kinect = np.array([[525.0, 0.0, 319.5], [0.0, 525.0, 239.5], [0.0, 0.0, 1.0]])
+    infos = {camera.name: CameraInfo(int(width), int(height), inside) for camera in mapping.cameras}
+    infos.update({view.name: CameraInfo(640, 480, kinect) for view in mapping.views})
+    return infos
+
+
+def _open_reader(path: Path, mapping: CaptureMapping, options: ReaderOptions, convert: ConvertOptions) -> SourceReader:
     from softprop_data.converters import open_reader
 
+    if mapping.source.kind == "deepsoro":
+        from softprop_data.converters.deepsoro import DeepSoRoReader
+
+        return DeepSoRoReader(path, options, intrinsics=_legacy_intrinsics(path, mapping))
+    if mapping.source.kind == "raw" and convert.raw_pattern is not None:
+        from softprop_data.converters.raw import RawCaptureReader
+
+        return RawCaptureReader(path, options, pattern=convert.raw_pattern)
     return open_reader(path, mapping.source.kind, options)
 
 
@@ -161,7 +200,7 @@ class _SessionConverter:
         self.where = str(plan.path)
         reader_options = ReaderOptions(mapping.source.length_unit, options.on_error, bad.append)
         self.bad = bad
-        self.reader = _open_reader(plan.path, mapping, reader_options)
+        self.reader = _open_reader(plan.path, mapping, reader_options, options)
 
     # -- topics and calibration ---------------------------------------------------------------
 
@@ -184,6 +223,12 @@ class _SessionConverter:
         return topics
 
     def check_topics(self) -> None:
+        pose = self.mapping.body.pose
+        if pose.topic is None and (pose.source != "static" or pose.T_world_body is None):
+            raise ConversionError(
+                f"{self.where}: the mapping's body pose comes from tags, which needs tag detection (capture "
+                "geometry); until then give body.pose.topic (a tracked pose) or source = 'static' with T_world_body"
+            )
         available = {info.topic for info in self.reader.topics()}
         for topic, meaning in self.required_topics().items():
             if topic not in available:
@@ -288,12 +333,9 @@ class _SessionConverter:
                 )
             matrix = np.asarray(tracked.matrix, dtype=np.float64)
             return matrix, BodyPose(matrix, "tf")
-        if pose.source == "static" and pose.T_world_body is not None:
-            return np.asarray(pose.T_world_body, dtype=np.float64), None
-        raise ConversionError(
-            f"{self.where}: the mapping's body pose comes from tags, which needs tag detection (capture geometry); "
-            "until then give body.pose.topic (a tracked pose) or source = 'static' with T_world_body"
-        )
+        if pose.T_world_body is None:
+            raise ConversionError(f"{self.where}: the mapping gives no T_world_body and no pose topic")
+        return np.asarray(pose.T_world_body, dtype=np.float64), None
 
     def _frame(self, time_ns: int, messages: dict[str, Message], calibration: _Calibration) -> Frame:
         images = {}
@@ -365,13 +407,32 @@ def _distortion_model(name: str) -> str:
     return name if name in known else "plumb_bob" if name in ("", "radtan") else "none"
 
 
-def _body(mapping: CaptureMapping, folder: Path, options: ConvertOptions) -> Body:
-    prototype = read_ply(folder / mapping.body.prototype).points
+def _prototype(
+    mapping: CaptureMapping, folder: Path, converter: _SessionConverter, calibration: _Calibration
+) -> npt.NDArray[np.float32]:
+    """The mapping's prototype PLY; a legacy folder has none, so its first cloud stands in."""
+    path = folder / mapping.body.prototype
+    if path.is_file():
+        return np.asarray(read_ply(path).points, dtype=np.float32)
+    if mapping.source.kind != "deepsoro":
+        raise ConversionError(
+            f"{path}: the body prototype named in the mapping is missing; give a PLY of the body's points"
+        )
+    for frame in converter.frames(calibration, None):
+        for cloud in frame.clouds.values():
+            points = np.asarray(cloud.points, dtype=np.float32)
+            count = min(converter.options.prototype_points, len(points))
+            keep = np.sort(np.random.default_rng(0).choice(len(points), size=count, replace=False))
+            return points[keep]
+    raise ConversionError(f"{converter.where}: no frame with a cloud to make the body prototype from")
+
+
+def _body(mapping: CaptureMapping, folder: Path, options: ConvertOptions, prototype: npt.NDArray[np.float32]) -> Body:
     rest = read_ply(folder / mapping.body.rest_shape) if mapping.body.rest_shape else None
     return Body(
         name=options.body or mapping.body.name,
         size_mm=options.body_size_mm or mapping.body.size_mm,
-        prototype=np.asarray(prototype, dtype=np.float32),
+        prototype=prototype,
         rest_shape=None if rest is None else np.asarray(rest.points, dtype=np.float32),
         rest_faces=None if rest is None or rest.faces is None else np.asarray(rest.faces, dtype=np.int32),
     )
@@ -461,7 +522,7 @@ def convert(
                     first_calibration = calibration
                     writer = DatasetWriter(
                         Path(output),
-                        body=_body(mapping, folder, options),
+                        body=_body(mapping, folder, options, _prototype(mapping, folder, converter, calibration)),
                         cameras=calibration.cameras,
                         views=calibration.views,
                         normalization=Normalization(

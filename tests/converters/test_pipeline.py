@@ -163,3 +163,133 @@ def test_the_json_result_lists_sessions_and_the_fingerprint(exports: dict[str, P
     assert result.exit_code == 0, result.output
     report = json.loads(result.output)
     assert set(report["sessions"]) == {"s01", "s02"} and len(report["fingerprint"]) == 64
+
+
+JPEG_MIN_PSNR_DB = 26.0
+"""JPEG (quality 95) keeps the simulator's default 64x64 images above this PSNR; sensor noise is what it loses."""
+
+
+def test_jpeg_storage_keeps_images_within_a_stated_tolerance(tmp_path: Path) -> None:
+    config = SimulationConfig("balloon", frames=4, sessions=1, seed=3, image_size=(64, 64), depth_size=(40, 30))
+    export = simulate(config, tmp_path / "raw", "raw")
+    raw = convert([export], tmp_path / "raw.h5").path
+    jpeg = convert([export], tmp_path / "jpeg.h5", options=ConvertOptions(image_encoding="jpeg")).path
+    with open_dataset(jpeg) as stored, open_dataset(raw) as exact:
+        assert stored.stored_images(0)[0][1][0] == "jpeg"
+        for index in range(len(exact)):
+            error = stored.images(index)["cam0"].astype(float) - exact.images(index)["cam0"].astype(float)
+            assert 10 * np.log10(255.0**2 / np.mean(error**2)) > JPEG_MIN_PSNR_DB
+
+
+SHARED = Path(__file__).resolve().parents[3] / "shared" / "external"
+
+
+def _legacy_folder(root: Path, frames: int = 12) -> Path:
+    from softprop_data._open3d import open3d
+
+    o3d = open3d()
+    (root / "in").mkdir(parents=True)
+    (root / "ex").mkdir()
+    rng = np.random.default_rng(0)
+    for index in range(frames):
+        np.save(root / "in" / f"{index}.npy", np.full((8, 10, 15), index, np.uint8))
+        cloud = o3d.geometry.PointCloud()
+        cloud.points = o3d.utility.Vector3dVector(rng.normal(scale=0.1, size=(50, 3)) + np.array([0.0, 0.0, 0.8]))
+        o3d.io.write_point_cloud(str(root / "ex" / f"{index}_downsample.pcd"), cloud)
+        pose = np.eye(4)
+        pose[:3, 3] = (0.0, 0.0, 0.8)
+        np.save(root / "ex" / f"pose_{index}.npy", pose)
+    return root
+
+
+def test_a_legacy_deepsoro_folder_converts_in_numeric_order_and_millimetres(tmp_path: Path) -> None:
+    folder = _legacy_folder(tmp_path / "baymax")
+    result = convert([folder], tmp_path / "legacy.h5")
+    assert validate(result.path) == []
+    with open_dataset(result.path) as dataset:
+        assert len(dataset) == 12 and list(dataset.cameras) == [f"cam{i}" for i in range(5)]
+        assert [int(dataset.images(i)["cam0"][0, 0, 0]) for i in range(12)] == list(range(12))
+        cloud = dataset.cloud("kinect0", 0)
+        assert cloud is not None and np.abs(cloud).max() > 100  # mm: 0.1 m noise is ~100 mm, not 0.1
+        assert np.abs(cloud.mean(axis=0)).max() < 60  # the tracked pose brings the cloud into the body frame
+        assert dataset.attrs["source_kind"] == "deepsoro"
+
+
+@pytest.mark.skipif(not (SHARED / "open3d_rgbd").is_dir(), reason="../shared/external/open3d_rgbd is absent")
+def test_the_primesense_rgbd_folder_converts_through_the_raw_path(tmp_path: Path) -> None:
+    from softprop_data.capture.ply import write_ply
+    from softprop_data.converters.raw import RawPattern
+
+    mapping = tmp_path / "mapping.toml"
+    identity = "[[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]"
+    mapping.write_text(
+        f"""mapping_version = "1.0.0"
+[source]
+kind = "raw"
+sha256 = "{"0" * 64}"
+[sync]
+reference = "camera/color"
+tolerance_ms = 5.0
+[body]
+name = "scene"
+size_mm = 1000.0
+prototype = "prototype.ply"
+[body.normalization]
+center = [0.0, 0.0, 1500.0]
+scale = 1500.0
+[body.pose]
+source = "static"
+T_world_body = {identity}
+[cameras.rgb]
+image = "camera/color"
+camera_info = "camera/camera_info"
+T_body_camera = {identity}
+[views.depth]
+depth = "camera/depth"
+color = "camera/color"
+camera_info = "camera/camera_info"
+T_world_view = {identity}
+[views.depth.registration]
+method = "identity"
+[sessions.primesense]
+recording = "open3d_rgbd"
+deformation = "free"
+"""
+    )
+    write_ply(tmp_path / "prototype.ply", np.zeros((4, 3), np.float32))
+    options = ConvertOptions(raw_pattern=RawPattern.rgbd())
+    result = convert([SHARED / "open3d_rgbd"], tmp_path / "primesense.h5", mapping_path=mapping, options=options)
+    assert validate(result.path) == []
+    with open_dataset(result.path) as dataset:
+        assert len(dataset) == 5
+        assert dataset.cameras["rgb"].resolution == (640, 480)
+        assert dataset.cameras["rgb"].intrinsics[0, 0] == 525.0
+        cloud = dataset.view_cloud("depth", 0)
+        assert cloud is not None and cloud.colors is not None and len(cloud.points) > 100_000
+        assert 300.0 < float(np.median(cloud.points[:, 2])) < 5000.0  # a room, in mm
+
+
+@pytest.mark.skipif(not (SHARED / "lcm").is_dir(), reason="../shared/external/lcm is absent")
+def test_inspect_decodes_a_foreign_lcm_log_with_its_type_file() -> None:
+    result = CliRunner().invoke(
+        main,
+        [
+            "convert",
+            "--inspect",
+            str(SHARED / "lcm" / "example.lcmlog"),
+            "--lcm-types",
+            str(SHARED / "lcm" / "types"),
+            "--json",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    topics = json.loads(result.output)["topics"]
+    assert [(t["topic"], t["type"], t["count"]) for t in topics] == [("JOINT_TEST", "pronto.joint_state_t", 10)]
+
+
+def test_a_tag_framed_body_is_refused_before_anything_is_written(tmp_path: Path) -> None:
+    config = SimulationConfig("toy", frames=2, sessions=1, image_size=(8, 8), depth_size=(16, 16))
+    export = simulate(config, tmp_path / "toy", "raw")
+    with pytest.raises(ConversionError, match="body pose comes from tags"):
+        convert([export], tmp_path / "toy.h5")
+    assert not (tmp_path / "toy.h5").exists()
