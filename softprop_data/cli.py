@@ -313,6 +313,13 @@ def demo(output: Path, quick: bool, overwrite: bool) -> None:
     help="How internal images are stored.",
 )
 @click.option(
+    "--normalization",
+    type=click.Choice(["data", "mapping"]),
+    default="data",
+    show_default=True,
+    help="data: fit the [-1, 1] cube to every cloud written; mapping: keep the mapping's centre and scale.",
+)
+@click.option(
     "--raw-pattern",
     type=click.Choice(["rgbd"]),
     help="Read a raw folder without capture.json by a preset pattern: "
@@ -340,6 +347,7 @@ def convert(
     body_size_mm: float | None,
     tolerance_ms: float | None,
     image_encoding: str,
+    normalization: str,
     raw_pattern: str | None,
     on_error: str,
     overwrite: bool,
@@ -378,6 +386,7 @@ def convert(
         tolerance_ms=tolerance_ms,
         image_encoding=image_encoding,  # type: ignore[arg-type]
         raw_pattern=RawPattern.rgbd() if raw_pattern == "rgbd" else None,
+        normalization=normalization,  # type: ignore[arg-type]
     )
     echo = None if as_json else click.echo
     result = run_conversion(
@@ -399,6 +408,86 @@ def convert(
     click.echo(
         f"{result.path}: {result.frames} frames in {len(result.reports)} sessions, fingerprint {result.fingerprint}"
     )
+
+
+@main.command()
+@click.argument("source", type=click.Path(exists=True, path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="The mapping file to write, with the registered extrinsics.",
+)
+@click.option(
+    "--mapping",
+    "mapping_path",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="Mapping with the initial guesses (default: mapping.toml in or beside SOURCE).",
+)
+@click.option("--reference", help="The view the others are registered onto (default: the mapping's first).")
+@click.option(
+    "--frames",
+    type=click.IntRange(min=1),
+    default=5,
+    show_default=True,
+    help="Depth frames of the target used per view.",
+)
+@click.option(
+    "--max-distance-mm",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=20.0,
+    show_default=True,
+    help="Largest ICP correspondence distance.",
+)
+@click.option(
+    "--min-fitness",
+    type=click.FloatRange(0.0, 1.0),
+    default=0.5,
+    show_default=True,
+    help="Refuse a registration whose inlier fraction is lower.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print each view's transform, fitness and RMSE as JSON.")
+def register(
+    source: Path,
+    output: Path,
+    mapping_path: Path | None,
+    reference: str | None,
+    frames: int,
+    max_distance_mm: float,
+    min_fitness: float,
+    as_json: bool,
+) -> None:
+    """Register every external view by ICP on a recording of a target (a box or corner, not a lone plane)."""
+    from softprop_data.converters.register import register_extrinsics
+
+    found = register_extrinsics(
+        source,
+        output,
+        mapping_path=mapping_path,
+        reference=reference,
+        frames=frames,
+        max_distance_mm=max_distance_mm,
+        min_fitness=min_fitness,
+    )
+    if as_json:
+        _print_json(
+            {
+                view: {
+                    "T_world_view": result.T_world_view.tolist(),
+                    "fitness": result.fitness,
+                    "rmse_mm": result.rmse_mm,
+                    "converged": result.converged,
+                }
+                for view, result in found.items()
+            }
+        )
+        return
+    for view, result in found.items():
+        click.echo(
+            f"{view}: fitness {result.fitness:.3f}, inlier RMSE {result.rmse_mm:.2f} mm, converged {result.converged}"
+        )
+    click.echo(f"{output}: mapping with the registered extrinsics")
 
 
 if __name__ == "__main__":

@@ -39,6 +39,7 @@ __all__ = [
     "BodyPoseMapping",
     "CameraMapping",
     "CaptureMapping",
+    "ProcessingMapping",
     "RegistrationMapping",
     "SessionMapping",
     "SourceMapping",
@@ -100,6 +101,25 @@ class RegistrationMapping:
 
 
 @dataclass(frozen=True)
+class ProcessingMapping:
+    """How a view's depth becomes a clean ground-truth cloud: crops, chroma key, outliers, size.
+
+    Absent from a view, its depth is back-projected as it is: every valid pixel becomes a point.
+    """
+
+    range_mm: tuple[float, float] | None = None  # keep camera depths in [min, max]
+    box_mm: Matrix | None = None  # (2, 3) min and max corners of a box in the body frame
+    chroma_key: bool = True  # drop pixels whose registered colour is the curtain or a glove
+    background_hsv: Matrix | None = None  # (2, 3) OpenCV HSV low and high of the curtain (default: green)
+    glove_hsv: tuple[Matrix, ...] = ()  # (2, 3) HSV ranges of gloves; empty: the cleaning default
+    outlier_neighbours: int = 20  # statistical outlier removal; 0 turns it off
+    outlier_std_ratio: float = 2.0
+    max_points: int = 4096  # every frame's cloud is down-sampled to at most this many points
+    downsample: Literal["random", "voxel"] = "random"
+    seed: int = 0
+
+
+@dataclass(frozen=True)
 class ViewMapping:
     """An external depth camera: its depth, colour, calibration (and cloud) topics, scale and T_world_view (mm)."""
 
@@ -113,6 +133,7 @@ class ViewMapping:
     cloud: str | None = None
     extrinsics: str | None = None  # the topic that also carries T_world_view in the recording, if any
     frame_id: str = ""
+    processing: ProcessingMapping | None = None
 
 
 @dataclass(frozen=True)
@@ -133,6 +154,7 @@ class BodyPoseMapping:
     size_mm: float | None = None  # source == "tag": the tags' black-square edge length
     tags: tuple[TagMapping, ...] = ()  # source == "tag"
     topic: str | None = None  # a tracked body pose in the recording, if any
+    on_missing: Literal["drop", "mark"] = "drop"  # source == "tag": a frame where no tag is seen
 
 
 @dataclass(frozen=True)
@@ -218,6 +240,26 @@ def _without_none(table: dict[str, Any]) -> dict[str, Any]:
     return {key: value for key, value in table.items() if value is not None}
 
 
+def _processing_table(processing: ProcessingMapping) -> dict[str, Any]:
+    def pair(matrix: Matrix) -> list[list[float]]:
+        return [[float(value) for value in row] for row in np.asarray(matrix, dtype=np.float64).reshape(2, 3)]
+
+    return _without_none(
+        {
+            "range_mm": None if processing.range_mm is None else [float(value) for value in processing.range_mm],
+            "box_mm": None if processing.box_mm is None else pair(processing.box_mm),
+            "chroma_key": processing.chroma_key,
+            "background_hsv": None if processing.background_hsv is None else pair(processing.background_hsv),
+            "glove_hsv": [pair(glove) for glove in processing.glove_hsv] or None,
+            "outlier_neighbours": processing.outlier_neighbours,
+            "outlier_std_ratio": float(processing.outlier_std_ratio),
+            "max_points": processing.max_points,
+            "downsample": processing.downsample,
+            "seed": processing.seed,
+        }
+    )
+
+
 def _to_toml(mapping: CaptureMapping) -> dict[str, Any]:
     source = mapping.source
     body = mapping.body
@@ -229,6 +271,7 @@ def _to_toml(mapping: CaptureMapping) -> dict[str, Any]:
             "family": pose.family,
             "size_mm": pose.size_mm,
             "topic": pose.topic,
+            "on_missing": pose.on_missing if pose.source == "tag" else None,
         }
     )
     if pose.tags:
@@ -291,6 +334,7 @@ def _to_toml(mapping: CaptureMapping) -> dict[str, Any]:
                             "rmse_mm": view.registration.rmse_mm,
                         }
                     ),
+                    "processing": None if view.processing is None else _processing_table(view.processing),
                 }
             )
             for view in mapping.views
@@ -556,6 +600,7 @@ def _pose(table: _Table) -> BodyPoseMapping:
             size_mm=table.number("size_mm", positive=True),
             tags=tuple(tags),
             topic=topic,
+            on_missing=table.string("on_missing", "drop", choices=("drop", "mark")),
         )
     table.finish()
     return pose
@@ -591,6 +636,43 @@ def _camera(name: str, table: _Table) -> CameraMapping:
     return camera
 
 
+def _pair(table: _Table, key: str, value: Any) -> Matrix:
+    return table._numbers(key, value, (2, 3))
+
+
+def _processing(table: _Table | None) -> ProcessingMapping | None:
+    if table is None:
+        return None
+    defaults = ProcessingMapping()
+    range_mm = table.get("range_mm", None)
+    if range_mm is not None:
+        low, high = (float(value) for value in table._numbers("range_mm", range_mm, (2,)))
+        if not 0 <= low < high:
+            raise table.fail("range_mm", "must be [min, max] with 0 <= min < max (mm)")
+        range_mm = (low, high)
+    box = table.get("box_mm", None)
+    background = table.get("background_hsv", None)
+    gloves = table.get("glove_hsv", None)
+    if gloves is not None and not isinstance(gloves, list):
+        raise table.fail("glove_hsv", "must be a list of [[h, s, v], [h, s, v]] ranges")
+    processing = ProcessingMapping(
+        range_mm=range_mm,
+        box_mm=None if box is None else _pair(table, "box_mm", box),
+        chroma_key=bool(table.get("chroma_key", defaults.chroma_key)),
+        background_hsv=None if background is None else _pair(table, "background_hsv", background),
+        glove_hsv=tuple(_pair(table, "glove_hsv", glove) for glove in gloves or ()),
+        outlier_neighbours=table.integer(
+            "outlier_neighbours", table.get("outlier_neighbours", defaults.outlier_neighbours)
+        ),
+        outlier_std_ratio=table.number("outlier_std_ratio", defaults.outlier_std_ratio, positive=True),
+        max_points=table.integer("max_points", table.get("max_points", defaults.max_points), minimum=1),
+        downsample=table.string("downsample", defaults.downsample, choices=("random", "voxel")),
+        seed=table.integer("seed", table.get("seed", defaults.seed)),
+    )
+    table.finish()
+    return processing
+
+
 def _view(name: str, table: _Table) -> ViewMapping:
     registration = table.required_table("registration")
     view = ViewMapping(
@@ -608,6 +690,7 @@ def _view(name: str, table: _Table) -> ViewMapping:
             fitness=registration.number("fitness", None),
             rmse_mm=registration.number("rmse_mm", None, minimum=0.0),
         ),
+        processing=_processing(table.table("processing", required=False)),
     )
     registration.finish()
     table.finish()

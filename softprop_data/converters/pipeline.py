@@ -18,8 +18,9 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
+from softprop_data.capture.cleaning import ChromaKey, CleaningOptions, HsvRange, clean_view
 from softprop_data.capture.depth import depth_to_points
-from softprop_data.capture.mapping import CaptureMapping, SessionMapping, read_mapping
+from softprop_data.capture.mapping import CaptureMapping, ProcessingMapping, SessionMapping, ViewMapping, read_mapping
 from softprop_data.capture.ply import read_ply
 from softprop_data.capture.records import (
     CameraInfo,
@@ -31,6 +32,7 @@ from softprop_data.capture.records import (
     Message,
     PoseMessage,
 )
+from softprop_data.capture.registration import normalization_for
 from softprop_data.converters.base import BadMessage, OnError, ReaderOptions, SourceReader, sha256_of_paths
 from softprop_data.converters.raw import RawPattern
 from softprop_data.converters.sync import Synchroniser, SyncReport
@@ -70,6 +72,7 @@ class ConvertOptions:
     tolerance_ms: float | None = None
     image_encoding: Literal["raw", "png", "jpeg"] = "raw"
     raw_pattern: RawPattern | None = None  # how to read an ad-hoc folder of image files
+    normalization: Literal["data", "mapping"] = "data"  # fit the [-1, 1] cube to the clouds, or keep the mapping's
     prototype_points: int = 2048  # where the body's prototype must be made from the first cloud
 
 
@@ -166,7 +169,9 @@ def _legacy_intrinsics(folder: Path, mapping: CaptureMapping) -> dict[str, Camer
     return infos
 
 
-def _open_reader(path: Path, mapping: CaptureMapping, options: ReaderOptions, convert: ConvertOptions) -> SourceReader:
+def open_session_reader(
+    path: Path, mapping: CaptureMapping, options: ReaderOptions, convert: ConvertOptions
+) -> SourceReader:
     from softprop_data.converters import open_reader
 
     if mapping.source.kind == "deepsoro":
@@ -200,7 +205,10 @@ class _SessionConverter:
         self.where = str(plan.path)
         reader_options = ReaderOptions(mapping.source.length_unit, options.on_error, bad.append)
         self.bad = bad
-        self.reader = _open_reader(plan.path, mapping, reader_options, options)
+        self.frames_without_tags = 0
+        self.bounds: list[npt.NDArray[np.float32]] = []  # per cloud: its bounding box, for the normalization
+        self._cleaning: dict[str, CleaningOptions] = {}
+        self.reader = open_session_reader(plan.path, mapping, reader_options, options)
 
     # -- topics and calibration ---------------------------------------------------------------
 
@@ -224,11 +232,13 @@ class _SessionConverter:
 
     def check_topics(self) -> None:
         pose = self.mapping.body.pose
-        if pose.topic is None and (pose.source != "static" or pose.T_world_body is None):
+        if pose.source == "tag" and pose.topic is None and not any(view.color for view in self.mapping.views):
             raise ConversionError(
-                f"{self.where}: the mapping's body pose comes from tags, which needs tag detection (capture "
-                "geometry); until then give body.pose.topic (a tracked pose) or source = 'static' with T_world_body"
+                f"{self.where}: the body pose comes from tags, but no view has a colour topic to find them in; "
+                "give the views' color topics or a body.pose.topic"
             )
+        if pose.source == "tag" and not (pose.size_mm and pose.size_mm > 0):
+            raise ConversionError(f"{self.where}: tag size not given; set body.pose.size_mm in the mapping (mm)")
         available = {info.topic for info in self.reader.topics()}
         for topic, meaning in self.required_topics().items():
             if topic not in available:
@@ -319,11 +329,18 @@ class _SessionConverter:
             if progress is not None and message.stream == sync.anchor:
                 progress(1)
             for synced in sync.push(message):
-                yield self._frame(synced.time_ns, synced.messages, calibration)
+                frame = self._frame(synced.time_ns, synced.messages, calibration)
+                if frame is not None:
+                    yield frame
         for synced in sync.finish():
-            yield self._frame(synced.time_ns, synced.messages, calibration)
+            frame = self._frame(synced.time_ns, synced.messages, calibration)
+            if frame is not None:
+                yield frame
 
-    def _body_pose(self, messages: dict[str, Message]) -> tuple[npt.NDArray[np.float64], BodyPose | None]:
+    def _body_pose(
+        self, time_ns: int, messages: dict[str, Message], calibration: _Calibration
+    ) -> tuple[npt.NDArray[np.float64], BodyPose | None] | None:
+        """T_world_body and what to store of it; None where tags define it and none is seen."""
         pose = self.mapping.body.pose
         if pose.topic is not None:
             tracked = messages[pose.topic]
@@ -333,11 +350,38 @@ class _SessionConverter:
                 )
             matrix = np.asarray(tracked.matrix, dtype=np.float64)
             return matrix, BodyPose(matrix, "tf")
+        if pose.source == "tag":
+            return self._tag_pose(time_ns, messages, calibration)
         if pose.T_world_body is None:
             raise ConversionError(f"{self.where}: the mapping gives no T_world_body and no pose topic")
         return np.asarray(pose.T_world_body, dtype=np.float64), None
 
-    def _frame(self, time_ns: int, messages: dict[str, Message], calibration: _Calibration) -> Frame:
+    def _tag_pose(
+        self, time_ns: int, messages: dict[str, Message], calibration: _Calibration
+    ) -> tuple[npt.NDArray[np.float64], BodyPose | None] | None:
+        from softprop_data.capture.tags import detect_tags, estimate_body_pose
+
+        pose = self.mapping.body.pose
+        layout = {tag.id: tag.T_body_tag for tag in pose.tags}
+        for view, record in zip(self.mapping.views, calibration.views, strict=True):
+            color = messages.get(view.color) if view.color is not None else None
+            if not isinstance(color, ImageMessage):
+                continue
+            where = f"{self.where}: view {view.name}, frame at {time_ns} ns"
+            detections = detect_tags(self._pixels(color), pose.family or "tag36h11", refine=True, where=where)
+            estimate = estimate_body_pose(
+                detections, layout, pose.size_mm or 0.0, np.asarray(record.intrinsics), record.distortion, where=where
+            )
+            if estimate is not None:
+                world_body = np.asarray(record.extrinsics, dtype=np.float64) @ estimate.T_view_body
+                stored = BodyPose(world_body, "tag", True, estimate.reprojection_error_px, estimate.tags_seen)
+                return world_body, stored
+        self.frames_without_tags += 1
+        if pose.on_missing == "drop":
+            return None
+        return np.eye(4), BodyPose(np.eye(4), "tag", valid=False)
+
+    def _frame(self, time_ns: int, messages: dict[str, Message], calibration: _Calibration) -> Frame | None:
         images = {}
         for camera in self.mapping.cameras:
             message = messages[camera.image]
@@ -346,36 +390,64 @@ class _SessionConverter:
                     f"{self.where}: topic {camera.image!r} carries {type(message).__name__}, not images"
                 )
             images[camera.name] = message.image
-        world_body, body_pose = self._body_pose(messages)
+        located = self._body_pose(time_ns, messages, calibration)
+        if located is None:
+            return None
+        world_body, body_pose = located
+        clouds: dict[str, ViewCloud] = {}
+        if body_pose is not None and not body_pose.valid:
+            return Frame(time_ns=time_ns, images=images, clouds=clouds, pose=body_pose)
         body_world = _rigid_inverse(world_body)
-        clouds = {}
         for view, record in zip(self.mapping.views, calibration.views, strict=True):
-            cloud = self._view_cloud(view.depth or view.cloud or "", view.color, messages, record, body_world)
+            cloud = self._view_cloud(view, messages, record, body_world, time_ns)
             if cloud is not None:
                 clouds[view.name] = cloud
+                self.bounds.append(np.stack([cloud.points.min(axis=0), cloud.points.max(axis=0)]))
         return Frame(time_ns=time_ns, images=images, clouds=clouds, pose=body_pose)
 
     def _view_cloud(
         self,
-        topic: str,
-        color_topic: str | None,
+        view: ViewMapping,
         messages: dict[str, Message],
-        view: ExternalView,
+        record: ExternalView,
         body_world: npt.NDArray[np.float64],
+        time_ns: int,
     ) -> ViewCloud | None:
+        topic = view.depth or view.cloud or ""
         message = messages.get(topic)
         if message is None:
             return None
-        body_view = body_world @ np.asarray(view.extrinsics, dtype=np.float64)
+        body_view = body_world @ np.asarray(record.extrinsics, dtype=np.float64)
+        color_message = messages.get(view.color) if view.color is not None else None
+        color_image = self._pixels(color_message) if isinstance(color_message, ImageMessage) else None
+        if isinstance(message, DepthMessage) and view.processing is not None:
+            cleaned = clean_view(
+                np.asarray(message.depth),
+                message.depth_scale_mm,
+                np.asarray(record.intrinsics),
+                color_image,
+                self._cleaning_options(view),
+                body_view,
+                width=record.resolution[0],
+                height=record.resolution[1],
+                where=f"{self.where}: view {view.name}, frame at {time_ns} ns",
+            )
+            if len(cleaned.points_body) == 0:
+                return None
+            return ViewCloud(cleaned.points_body, colors=cleaned.colors, visibility=cleaned.visibility)
         colors = None
         if isinstance(message, DepthMessage):
-            projection = depth_to_points(message.depth, message.depth_scale_mm, np.asarray(view.intrinsics))
+            depth = np.asarray(message.depth)
+            if depth.shape[:2] != (record.resolution[1], record.resolution[0]):
+                raise ConversionError(
+                    f"{self.where}: view {view.name}, frame at {time_ns} ns: depth is "
+                    f"{depth.shape[1]}x{depth.shape[0]} but its intrinsics are for "
+                    f"{record.resolution[0]}x{record.resolution[1]}; fix the camera info"
+                )
+            projection = depth_to_points(depth, message.depth_scale_mm, np.asarray(record.intrinsics))
             points = projection.points
-            color_message = messages.get(color_topic) if color_topic is not None else None
-            if isinstance(color_message, ImageMessage):
-                color_image = self._pixels(color_message)
-                if color_image.shape[:2] == np.asarray(message.depth).shape[:2]:
-                    colors = color_image[projection.rows, projection.columns]
+            if color_image is not None and color_image.shape[:2] == depth.shape[:2]:
+                colors = color_image[projection.rows, projection.columns]
         elif isinstance(message, CloudMessage):
             points = np.asarray(message.points, dtype=np.float64)
             colors = message.colors
@@ -387,6 +459,11 @@ class _SessionConverter:
             return None
         body_points = points @ body_view[:3, :3].T + body_view[:3, 3]
         return ViewCloud(body_points.astype(np.float32), colors=colors)
+
+    def _cleaning_options(self, view: ViewMapping) -> CleaningOptions:
+        if view.name not in self._cleaning:
+            self._cleaning[view.name] = cleaning_options(view.processing or ProcessingMapping(), view.color is not None)
+        return self._cleaning[view.name]
 
     def _pixels(self, message: ImageMessage) -> npt.NDArray[np.uint8]:
         if isinstance(message.image, EncodedImage):
@@ -400,6 +477,38 @@ class _SessionConverter:
 
     def close(self) -> None:
         self.reader.close()
+
+
+def cleaning_options(processing: ProcessingMapping, has_color: bool) -> CleaningOptions:
+    """The capture-geometry cleaning a mapping's ``processing`` table asks for."""
+
+    def hsv(pair: Matrix) -> HsvRange:
+        low, high = (tuple(round(float(value)) for value in row) for row in np.asarray(pair).reshape(2, 3))
+        return HsvRange(low, high)  # type: ignore[arg-type]
+
+    default = ChromaKey()
+    chroma = None
+    if processing.chroma_key and has_color:
+        chroma = ChromaKey(
+            background=(hsv(processing.background_hsv),)
+            if processing.background_hsv is not None
+            else default.background,
+            gloves=tuple(hsv(glove) for glove in processing.glove_hsv) or default.gloves,
+        )
+    box = None
+    if processing.box_mm is not None:
+        low, high = (tuple(float(value) for value in row) for row in np.asarray(processing.box_mm).reshape(2, 3))
+        box = (low, high)
+    return CleaningOptions(
+        chroma=chroma,
+        range_mm=processing.range_mm,
+        box_mm=box,  # type: ignore[arg-type]
+        outlier_neighbours=processing.outlier_neighbours,
+        outlier_std_ratio=processing.outlier_std_ratio,
+        target_points=processing.max_points,
+        downsample=processing.downsample,
+        seed=processing.seed,
+    )
 
 
 def _distortion_model(name: str) -> str:
@@ -510,6 +619,7 @@ def convert(
         raise ConversionError(f"--session-id names one session, but {len(plans)} recordings were given; drop it")
     bad: list[BadMessage] = []
     reports: dict[str, SyncReport] = {}
+    bounds: list[npt.NDArray[np.float32]] = []
     writer: DatasetWriter | None = None
     first_calibration: _Calibration | None = None
     try:
@@ -538,18 +648,35 @@ def convert(
                     for frame in converter.frames(calibration, progress):
                         session.append(frame)
                     report = converter.synchroniser.report()
+                    if session.frame_count == 0 and converter.frames_without_tags:
+                        raise ConversionError(
+                            f"{plan.path}: no tag of the mapping's layout was seen in any of "
+                            f"{converter.frames_without_tags} frames; check body.pose (family, size_mm, tag ids) "
+                            "and that the views' colour images show the tags"
+                        )
                     if session.frame_count == 0:
                         raise _no_frames_error(str(plan.path), report)
-                    session.set_metadata(_session_info(plan, options, report, len(plans) == 1).metadata)
+                    metadata = dict(_session_info(plan, options, report, len(plans) == 1).metadata)
+                    if mapping.body.pose.source == "tag" and mapping.body.pose.topic is None:
+                        metadata["frames_without_tags"] = converter.frames_without_tags
+                        metadata["on_missing_tags"] = mapping.body.pose.on_missing
+                    session.set_metadata(metadata)
                 reports[info.id] = report
+                bounds += converter.bounds
                 if echo is not None:
                     echo(f"{plan.path}: session {info.id}")
                     for line in report.lines():
                         echo("  " + line)
+                    if converter.frames_without_tags:
+                        action = "dropped" if mapping.body.pose.on_missing == "drop" else "kept with an invalid pose"
+                        echo(f"  {converter.frames_without_tags} frames without a tag in view were {action}")
             finally:
                 converter.close()
         if writer is None:
             raise ConversionError(f"{folder}: the mapping lists no session to convert")
+        if options.normalization == "data" and bounds:
+            center, scale = normalization_for(bounds)
+            writer.set_normalization(Normalization(center, scale))
         fingerprint = writer.fingerprint
         frames = writer.frame_count
         path = writer.close()

@@ -397,6 +397,18 @@ class DatasetWriter:
                 self._file = None
         self._temporary.unlink(missing_ok=True)
 
+    def set_normalization(self, normalization: Normalization) -> None:
+        """Replace ``/normalization`` before closing, e.g. with one computed from every cloud written."""
+        root = self._root()
+        if not (np.isfinite(normalization.scale) and normalization.scale > 0):
+            raise RecordError(
+                f"{self._where}: /normalization scale is {normalization.scale}; give a positive size in mm"
+            )
+        center = _finite_array(normalization.center, (3,), "/normalization/center", self._where)
+        root["normalization/center"][...] = center
+        root["normalization/scale"][()] = float(normalization.scale)
+        self.normalization = normalization
+
     @property
     def fingerprint(self) -> str:
         """The fingerprint of the frames written so far (final once closed)."""

@@ -221,20 +221,76 @@ def tag_meshes(tags: TagSpec) -> tuple[TriangleMesh, list[int], list[FloatArray]
     return TriangleMesh(np.concatenate(vertices), np.concatenate(faces).astype(np.int32)), ids, poses
 
 
+def _box_weights(position: FloatArray, footprint: FloatArray) -> tuple[npt.NDArray[np.intp], FloatArray]:
+    """The first cell a pixel's footprint [position - footprint/2, position + footprint/2] covers, and its share."""
+    low = position - footprint / 2.0
+    first = np.floor(low).astype(np.intp)
+    share = np.clip((first + 1 - low) / footprint, 0.0, 1.0)
+    return first, share
+
+
 def _tag_colors(
-    points: FloatArray, quads: npt.NDArray[Any], tags: TagSpec, ids: list[int], poses: list[FloatArray]
+    points: FloatArray,
+    quads: npt.NDArray[Any],
+    footprint_mm: FloatArray,
+    tags: TagSpec,
+    ids: list[int],
+    poses: list[FloatArray],
 ) -> FloatArray:
+    """Tag texture, box-filtered over each pixel's footprint: edges are anti-aliased as a sensor would
+    integrate them, so tag corners can be found to a fraction of a pixel."""
     shade = np.zeros(len(points))
+    cell_mm = tags.size_mm / 8.0
     extent = tags.size_mm * 10.0 / 8.0
     for quad, (tag_id, body_tag) in enumerate(zip(ids, poses, strict=True)):
         selected = quads == quad
         if not np.any(selected):
             continue
         local = transform_points(np.linalg.inv(body_tag), points[selected])
-        column = np.clip(((local[:, 0] / extent + 0.5) * 10).astype(int), 0, 9)
-        row = np.clip(((0.5 - local[:, 1] / extent) * 10).astype(int), 0, 9)
-        shade[selected] = _tag_texture(tag_id)[row, column]
+        footprint = np.clip(footprint_mm[selected] / cell_mm, 1e-3, 0.999)
+        column, column_share = _box_weights((local[:, 0] / extent + 0.5) * 10.0, footprint)
+        row, row_share = _box_weights((0.5 - local[:, 1] / extent) * 10.0, footprint)
+        texture = np.pad(_tag_texture(tag_id), 1, constant_values=1.0)  # white beyond the margin
+        value = np.zeros(len(local))
+        for dr, row_weight in ((0, row_share), (1, 1.0 - row_share)):
+            for dc, column_weight in ((0, column_share), (1, 1.0 - column_share)):
+                cells = texture[np.clip(row + dr + 1, 0, 11), np.clip(column + dc + 1, 0, 11)]
+                value += row_weight * column_weight * cells
+        shade[selected] = value
     return np.asarray(20.0 + 215.0 * shade[:, None] * np.ones(3))
+
+
+def _shade(
+    scene: FrameScene,
+    outer_color: tuple[int, int, int],
+    geometry: npt.NDArray[np.int64],
+    facing: npt.NDArray[Any],
+    origins: FloatArray,
+    directions: FloatArray,
+    distance: npt.NDArray[np.float64],
+    primitives: npt.NDArray[Any],
+    pixel_angle: float,
+) -> npt.NDArray[np.float32]:
+    """The colour each ray sees: body, curtain, gloves or tags, lit by a head-light (the curtain is flat).
+
+    ``pixel_angle`` (radians per pixel) sizes each pixel's footprint on the tags.
+    """
+    on_background = geometry == 1
+    color = np.full((len(geometry), 3), 25.0, dtype=np.float32)
+    color[geometry == 0] = outer_color
+    color[on_background] = CURTAIN_GREEN
+    if scene.occluder_geometry >= 0:
+        color[geometry == scene.occluder_geometry] = GLOVE_BLUE
+    on_tag = geometry == scene.tag_geometry
+    if scene.tags is not None and np.any(on_tag):
+        points = origins[on_tag] + directions[on_tag] * distance[on_tag, None]
+        footprint = distance[on_tag] * pixel_angle / np.maximum(facing[on_tag], 0.2)
+        color[on_tag] = _tag_colors(
+            points, primitives[on_tag] // 2, footprint, scene.tags, scene.tag_ids, scene.tag_poses
+        )
+    light = np.where(on_background, np.float32(1.0), 0.45 + 0.55 * facing.astype(np.float32))
+    color *= light[:, None]
+    return color
 
 
 def render_external(
@@ -266,20 +322,11 @@ def render_external(
     valid &= (z_quantised > 0) & (z_quantised < noise.max_range_mm)
     depth = np.where(valid, np.round(z_quantised), 0).astype(np.uint16)
 
-    on_background = geometry == 1
-    color = np.full((width * height, 3), 25.0, dtype=np.float32)
-    color[geometry == 0] = outer_color
-    color[on_background] = CURTAIN_GREEN
-    if scene.occluder_geometry >= 0:
-        color[geometry == scene.occluder_geometry] = GLOVE_BLUE
+    pixel_angle = 1.0 / float(intrinsics[0, 0])
+    color = _shade(
+        scene, outer_color, geometry, facing, origins, directions, distance, hits["primitive_ids"], pixel_angle
+    )
     on_tag = geometry == scene.tag_geometry
-    if scene.tags is not None and np.any(on_tag):
-        points = origins[on_tag] + directions[on_tag] * distance[on_tag, None]
-        color[on_tag] = _tag_colors(
-            points, hits["primitive_ids"][on_tag] // 2, scene.tags, scene.tag_ids, scene.tag_poses
-        )
-    light = np.where(on_background, np.float32(1.0), 0.45 + 0.55 * facing.astype(np.float32))
-    color *= light[:, None]
     color += rng.standard_normal((len(color), 1), dtype=np.float32) * np.float32(2.0)
     color_image = np.clip(color, 0.0, 255.0, out=color).astype(np.uint8)
 

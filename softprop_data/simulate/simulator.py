@@ -244,7 +244,7 @@ class Simulation:
             tags=tags,
             rest_shape=self.body.rest.vertices.astype(np.float32),
             rest_faces=self.body.rest.faces,
-            extra={"simulator": self.config.sha256()},
+            extra={"simulator": self.config.sha256(), "max_points": self.config.max_points},
         )
 
     # -- the motion -----------------------------------------------------------------------

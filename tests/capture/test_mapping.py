@@ -225,3 +225,39 @@ def test_the_example_in_the_specification_reads_and_follows_the_json_schema(tmp_
     assert read.body.pose.tags[0].T_body_tag[2, 3] == 30.0
     jsonschema = pytest.importorskip("jsonschema")
     jsonschema.validate(tomllib.loads(example[1]), json.loads((schemas / "mapping-1.0.json").read_text()))
+
+
+def test_view_processing_and_the_missing_tag_policy_round_trip(tmp_path: Path) -> None:
+    from softprop_data.capture.mapping import ProcessingMapping
+
+    processing = ProcessingMapping(
+        range_mm=(300.0, 2500.0),
+        box_mm=np.array([[-200.0, -200.0, -250.0], [200.0, 200.0, 250.0]]),
+        background_hsv=np.array([[40.0, 80.0, 40.0], [85.0, 255.0, 255.0]]),
+        glove_hsv=(np.array([[100.0, 80.0, 40.0], [130.0, 255.0, 255.0]]),),
+        outlier_neighbours=0,
+        max_points=2048,
+        downsample="voxel",
+        seed=7,
+    )
+    original = mapping()
+    views = (dataclasses.replace(original.views[0], processing=processing), original.views[1])
+    body = dataclasses.replace(original.body, pose=dataclasses.replace(original.body.pose, on_missing="mark"))
+    path = tmp_path / "mapping.toml"
+    write_mapping(path, dataclasses.replace(original, views=views, body=body))
+    read = read_mapping(path)
+    assert as_plain(read.views[0].processing) == as_plain(processing)
+    assert read.views[1].processing is None
+    assert read.body.pose.on_missing == "mark"
+
+
+def test_processing_with_a_bad_range_is_refused_naming_the_key(tmp_path: Path) -> None:
+    path = tmp_path / "mapping.toml"
+    write_mapping(path, mapping())
+    text = path.read_text().replace(
+        "[views.kinect1.registration]",
+        "[views.kinect1.processing]\nrange_mm = [900.0, 100.0]\n\n[views.kinect1.registration]",
+    )
+    path.write_text(text)
+    with pytest.raises(SchemaError, match=r"views\.kinect1\.processing\.range_mm"):
+        read_mapping(path)

@@ -287,9 +287,73 @@ def test_inspect_decodes_a_foreign_lcm_log_with_its_type_file() -> None:
     assert [(t["topic"], t["type"], t["count"]) for t in topics] == [("JOINT_TEST", "pronto.joint_state_t", 10)]
 
 
-def test_a_tag_framed_body_is_refused_before_anything_is_written(tmp_path: Path) -> None:
-    config = SimulationConfig("toy", frames=2, sessions=1, image_size=(8, 8), depth_size=(16, 16))
+def test_a_toy_export_gets_its_body_frame_from_the_tags_within_2_mm_and_half_a_degree(tmp_path: Path) -> None:
+    from softprop_data.simulate import Simulation
+
+    config = SimulationConfig("toy", frames=12, sessions=1, seed=4, image_size=(16, 16))
     export = simulate(config, tmp_path / "toy", "raw")
-    with pytest.raises(ConversionError, match="body pose comes from tags"):
-        convert([export], tmp_path / "toy.h5")
-    assert not (tmp_path / "toy.h5").exists()
+    result = convert([export], tmp_path / "toy.h5")
+    simulation = Simulation(config)
+    start = simulation.session_start_ns(0)
+    with h5py.File(export / "truth.h5") as truth, open_dataset(result.path) as dataset:
+        stamps, true_ns = truth["s01/kinect0/stamp_ns"][()], truth["s01/kinect0/true_ns"][()]
+        assert len(dataset) >= 10
+        for index in range(len(dataset)):
+            pose = dataset.pose(index)
+            assert pose is not None and pose.valid and pose.source == "tag"
+            assert set(pose.tags_seen) == {0, 1, 2, 3} and pose.reprojection_error_px < 1.0
+            kinect = int(np.argmin(np.abs(stamps - dataset.frame_ref(index).time_ns)))
+            expected = simulation.state(0, (true_ns[kinect] - start) / 1e9)[1]
+            rotation = expected[:3, :3].T @ pose.matrix[:3, :3]
+            angle = np.degrees(np.arccos(np.clip((np.trace(rotation) - 1.0) / 2.0, -1.0, 1.0)))
+            assert np.linalg.norm(pose.matrix[:3, 3] - expected[:3, 3]) < 2.0 and angle < 0.5
+
+
+def test_frames_without_a_tag_are_dropped_or_marked_as_the_mapping_says(tmp_path: Path) -> None:
+    config = SimulationConfig("toy", frames=6, sessions=1, seed=4, image_size=(16, 16))
+    export = simulate(config, tmp_path / "toy", "raw")
+    mapping = export / "mapping.toml"
+    mapping.write_text(
+        mapping.read_text()
+        .replace("id = 0", "id = 40")
+        .replace("id = 1", "id = 41")
+        .replace("id = 2", "id = 42")
+        .replace("id = 3", "id = 43")
+    )
+    with pytest.raises(ConversionError, match="no tag of the mapping's layout was seen"):
+        convert([export], tmp_path / "dropped.h5")
+    mapping.write_text(mapping.read_text().replace('on_missing = "drop"', 'on_missing = "mark"'))
+    result = convert([export], tmp_path / "marked.h5")
+    with open_dataset(result.path) as dataset:
+        poses = [dataset.pose(index) for index in range(len(dataset))]
+        assert poses and all(pose is not None and not pose.valid for pose in poses)
+        assert all(dataset.cloud("kinect0", index) is None for index in range(len(dataset)))
+
+
+def test_the_normalization_is_fitted_to_every_cloud_unless_the_mapping_is_asked_for(
+    exports: dict[str, Path], converted: dict[str, Path], tmp_path: Path
+) -> None:
+    with open_dataset(converted["raw"]) as dataset:
+        normalization = dataset.normalization
+        normalized = [
+            normalization.to_normalized(cloud)
+            for view in dataset.views
+            for index in range(len(dataset))
+            if (cloud := dataset.cloud(view, index)) is not None
+        ]
+    extent = np.abs(np.concatenate(normalized)).max()
+    assert 0.9 < extent <= 1.0
+    kept = convert([exports["raw"]], tmp_path / "kept.h5", options=ConvertOptions(normalization="mapping"))
+    with open_dataset(kept.path) as dataset:
+        assert dataset.normalization.scale == pytest.approx(156.25)  # the simulator's, from the mapping
+
+
+def test_processing_keys_out_the_curtain_and_bounds_every_cloud(converted: dict[str, Path]) -> None:
+    with open_dataset(converted["raw"]) as dataset:
+        for index in range(len(dataset)):
+            for view in dataset.views:
+                cloud = dataset.view_cloud(view, index)
+                if cloud is not None:
+                    assert len(cloud.points) <= 4096
+                    assert cloud.visibility is not None and cloud.visibility.sum() >= len(cloud.points)
+                    assert np.linalg.norm(cloud.points, axis=1).max() < 250.0  # the balloon, not the curtain

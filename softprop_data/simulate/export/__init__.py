@@ -26,6 +26,7 @@ from softprop_data.capture.mapping import (
     BodyPoseMapping,
     CameraMapping,
     CaptureMapping,
+    ProcessingMapping,
     RegistrationMapping,
     SessionMapping,
     SourceMapping,
@@ -229,6 +230,8 @@ def _mapping(
                     fitness=None if registration.fitness is None else float(registration.fitness),
                     rmse_mm=None if registration.rmse_mm is None else float(registration.rmse_mm),
                 ),
+                # the curtain and the gloves are keyed out and each frame kept to the simulator's size
+                processing=ProcessingMapping(max_points=int(rig.extra.get("max_points", 4096))),
             )
         )
     tracked = optional("body_pose", ("pose",))

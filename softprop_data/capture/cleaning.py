@@ -1,0 +1,288 @@
+"""Cleaning an outside depth view: chroma key, crop, statistical outliers, down-sampling.
+
+``clean_view`` runs the steps in this order on one depth frame (with its registered colour image):
+
+1. back-projection of every valid depth pixel (``depth_to_points``);
+2. the crop (``CleaningOptions.range_mm`` on the camera z, ``box_mm`` in the body frame);
+3. the chroma key: pixels of the curtain or of a glove are not the body;
+4. statistical outlier removal (flying pixels at silhouette edges, speckle);
+5. down-sampling to at most ``target_points``, so every frame has a bounded size.
+
+Chroma key defaults (OpenCV HSV: H 0..179, S and V 0..255), chosen for the simulator's colours:
+
+- background, the green curtain RGB (40, 165, 70) = HSV (67, 193, 165): H 35..85, S >= 80, V >= 40;
+- glove, the blue glove RGB (60, 55, 190) = HSV (121, 181, 190), shaded to V 85: H 100..135,
+  S >= 80, V >= 30.
+
+The saturation floors keep white, grey and pale bodies (the toy, the finger's bluish white at
+S 11, the tags) whatever their hue. For a real curtain: photograph it under the rig's lights
+without the body, convert to HSV and take the 1st and 99th percentiles of H, S and V over the
+curtain (widen H by a few units, lower S and V for its shadows and folds); do the same for the
+gloves. Keep the ranges clear of the body's own colours (check ``keep_mask`` on a frame). A hue
+range with low > high wraps through 0 (reds).
+
+Outliers: k = 20 neighbours, std ratio 2.0. Down-sampling: 4096 points, uniformly at random
+(seeded); ``voxel`` gives a spatially even cloud instead, at the cost of a bisection per frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+from pykdtree.kdtree import KDTree
+
+from softprop_data.capture.depth import depth_to_points
+from softprop_data.errors import ConversionError
+
+__all__ = [
+    "ChromaKey",
+    "CleanedView",
+    "CleaningOptions",
+    "HsvRange",
+    "clean_view",
+    "crop_mask",
+    "downsample",
+    "outlier_mask",
+]
+
+BoolArray = npt.NDArray[np.bool_]
+FloatArray = npt.NDArray[np.floating[Any]]
+Indices = npt.NDArray[np.intp]
+
+
+@dataclass(frozen=True)
+class HsvRange:
+    """An inclusive OpenCV HSV box (H 0..179, S and V 0..255); ``low[0] > high[0]`` wraps the hue through 0."""
+
+    low: tuple[int, int, int]
+    high: tuple[int, int, int]
+
+    def mask(self, hsv: npt.NDArray[np.uint8]) -> BoolArray:
+        (h0, s0, v0), (h1, s1, v1) = self.low, self.high
+        if h0 <= h1:
+            return np.asarray(cv2.inRange(hsv, np.array([h0, s0, v0]), np.array([h1, s1, v1])) > 0)
+        upper = cv2.inRange(hsv, np.array([h0, s0, v0]), np.array([179, s1, v1]))
+        lower = cv2.inRange(hsv, np.array([0, s0, v0]), np.array([h1, s1, v1]))
+        return np.logical_or(upper > 0, lower > 0)
+
+
+CURTAIN = HsvRange((35, 80, 40), (85, 255, 255))
+GLOVE = HsvRange((100, 80, 30), (135, 255, 255))
+
+
+def _any_of(ranges: tuple[HsvRange, ...], color_rgb: npt.NDArray[np.uint8]) -> BoolArray:
+    hsv = np.asarray(cv2.cvtColor(np.ascontiguousarray(color_rgb, dtype=np.uint8), cv2.COLOR_RGB2HSV), dtype=np.uint8)
+    mask = np.zeros(hsv.shape[:2], dtype=bool)
+    for hsv_range in ranges:
+        mask |= hsv_range.mask(hsv)
+    return mask
+
+
+@dataclass(frozen=True)
+class ChromaKey:
+    """Colour ranges that are not the body: the background (curtain) and the occluders (gloves)."""
+
+    background: tuple[HsvRange, ...] = (CURTAIN,)
+    gloves: tuple[HsvRange, ...] = (GLOVE,)
+
+    def occluder_mask(self, color_rgb: npt.NDArray[np.uint8]) -> BoolArray:
+        """(H, W) True on glove pixels."""
+        return _any_of(self.gloves, color_rgb)
+
+    def keep_mask(self, color_rgb: npt.NDArray[np.uint8]) -> BoolArray:
+        """(H, W) True on pixels that are neither background nor glove."""
+        return ~_any_of(self.background + self.gloves, color_rgb)
+
+
+def crop_mask(
+    points: FloatArray,
+    *,
+    range_mm: tuple[float, float] | None = None,
+    box_mm: npt.ArrayLike | None = None,
+    T_box_points: FloatArray | None = None,
+) -> BoolArray:
+    """(N,) True on points inside the crop: camera z within ``range_mm`` (inclusive) and inside the box.
+
+    ``points`` are in the camera frame; ``box_mm`` is (2, 3), its min and max corners, in the frame
+    that ``T_box_points`` (4x4, default identity) takes the points into (the body frame).
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    inside = np.ones(len(points), dtype=bool)
+    if range_mm is not None:
+        inside &= (points[:, 2] >= range_mm[0]) & (points[:, 2] <= range_mm[1])
+    if box_mm is not None:
+        box = np.asarray(box_mm, dtype=np.float64).reshape(2, 3)
+        moved = points if T_box_points is None else points @ T_box_points[:3, :3].T + T_box_points[:3, 3]
+        inside &= np.all((moved >= box[0]) & (moved <= box[1]), axis=1)
+    return inside
+
+
+def outlier_mask(points: FloatArray, neighbours: int = 20, std_ratio: float = 2.0) -> BoolArray:
+    """(N,) True on statistical outliers: mean distance to the k nearest others above mean + std_ratio * std.
+
+    Mean and (sample) standard deviation are over the whole cloud. The point itself is not one of
+    its neighbours: open3d's ``remove_statistical_outlier(nb_neighbors=k + 1, std_ratio)`` keeps the
+    same points, apart from exact duplicates (which it always drops).
+    """
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    k = min(neighbours, len(points) - 1)
+    if k < 1 or len(points) < 3:
+        return np.zeros(len(points), dtype=bool)
+    distances, _ = KDTree(points).query(points, k=k + 1)
+    mean = np.asarray(distances, dtype=np.float64)[:, 1:].mean(axis=1)
+    threshold = mean.mean() + std_ratio * mean.std(ddof=1)
+    return np.asarray(mean > threshold)
+
+
+def _voxel_keys(points: FloatArray, low: FloatArray, size: float) -> npt.NDArray[np.int64]:
+    cells = np.floor((points - low) / size).astype(np.int64)
+    extent = cells.max(axis=0) + 1
+    return np.asarray((cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2])
+
+
+def _voxel_size(points: FloatArray, target: int) -> float:
+    """The smallest voxel size found by bisection (in log scale) that leaves at most ``target`` voxels."""
+    low, high = points.min(axis=0), points.max(axis=0)
+    fits = float(np.max(high - low)) * 1.01 + 1e-9  # one voxel holds everything
+    too_small = fits * 1e-4
+    for _ in range(40):
+        if fits / too_small < 1.0005:
+            break
+        middle = float(np.sqrt(fits * too_small))
+        count = len(np.unique(_voxel_keys(points, low, middle)))
+        if count <= target:
+            fits = middle
+            if count == target:
+                break
+        else:
+            too_small = middle
+    return fits
+
+
+def _voxel_representatives(points: FloatArray, size: float) -> Indices:
+    """Per voxel, the index of the point nearest the voxel's centroid."""
+    _, voxel, counts = np.unique(_voxel_keys(points, points.min(axis=0), size), return_inverse=True, return_counts=True)
+    voxel = voxel.reshape(-1)
+    sums = np.stack([np.bincount(voxel, weights=points[:, axis]) for axis in range(3)], axis=1)
+    centroids = sums.astype(np.float64) / counts[:, None]
+    distance = np.linalg.norm(points - centroids[voxel], axis=1)
+    order = np.lexsort((distance, voxel))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = voxel[order[1:]] != voxel[order[:-1]]
+    return np.sort(order[first]).astype(np.intp)
+
+
+def downsample(
+    points: FloatArray, target: int, method: Literal["random", "voxel"] = "random", seed: int = 0
+) -> Indices:
+    """Sorted indices of at most ``target`` points; all of them when there are no more than that.
+
+    ``random``: uniform without replacement, seeded. ``voxel``: a voxel grid whose size is bisected so
+    that at most ``target`` voxels are occupied, one point per voxel (the nearest its centroid).
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(points) <= target:
+        return np.arange(len(points), dtype=np.intp)
+    if target <= 0:
+        return np.zeros(0, dtype=np.intp)
+    if method == "random":
+        chosen = np.random.default_rng(seed).choice(len(points), size=target, replace=False)
+        return np.sort(chosen).astype(np.intp)
+    return _voxel_representatives(points, _voxel_size(points, target))
+
+
+@dataclass(frozen=True)
+class CleaningOptions:
+    """What ``clean_view`` does; every step but the chroma key and the bound can be switched off.
+
+    ``chroma`` None keeps every colour (or there is no colour image). ``range_mm`` (near, far) is
+    on the camera z, ``box_mm`` ((min x, y, z), (max x, y, z)) in the body frame; None = no crop.
+    ``outlier_neighbours`` 0 skips outlier removal. ``target_points`` None keeps every point.
+    """
+
+    chroma: ChromaKey | None = field(default_factory=ChromaKey)
+    range_mm: tuple[float, float] | None = None
+    box_mm: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    outlier_neighbours: int = 20
+    outlier_std_ratio: float = 2.0
+    target_points: int | None = 4096
+    downsample: Literal["random", "voxel"] = "random"
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class CleanedView:
+    """One cleaned view. ``visibility`` is every pixel kept as body, before down-sampling."""
+
+    points_body: npt.NDArray[np.float32]  # (N, 3) mm in the body frame
+    rows: Indices  # (N,) pixel row of each point
+    columns: Indices  # (N,) pixel column
+    colors: npt.NDArray[np.uint8] | None  # (N, 3) RGB, when a colour image was given
+    visibility: BoolArray  # (H, W)
+    occluders: BoolArray  # (H, W) glove pixels (all False without colour or chroma key)
+
+
+def _check_sizes(
+    depth: npt.NDArray[Any], color_rgb: npt.NDArray[np.uint8] | None, width: int, height: int, where: str
+) -> None:
+    if depth.ndim != 2 or depth.shape != (height, width):
+        raise ConversionError(
+            f"depth image of {where} has shape {depth.shape}, but its intrinsics are for {width}x{height} "
+            f"(height {height}, width {width}); give the camera info that belongs to this depth stream"
+        )
+    if color_rgb is not None and color_rgb.shape[:2] != depth.shape:
+        raise ConversionError(
+            f"colour image of {where} is {color_rgb.shape[1]}x{color_rgb.shape[0]}, its depth {width}x{height}; "
+            "use a colour stream registered to the depth (same size)"
+        )
+
+
+def clean_view(
+    depth: npt.NDArray[Any],
+    depth_scale_mm: float,
+    intrinsics: FloatArray,
+    color_rgb: npt.NDArray[np.uint8] | None,
+    options: CleaningOptions,
+    T_body_view: FloatArray,
+    *,
+    width: int,
+    height: int,
+    where: str,
+) -> CleanedView:
+    """The body's points in one depth frame, cleaned (see the module docstring for the steps).
+
+    ``width`` and ``height`` are the intrinsics' image size; ``where`` names the view and frame in
+    errors (e.g. ``"view kinect0 in frame 17"``).
+    """
+    depth = np.asarray(depth)
+    _check_sizes(depth, color_rgb, width, height, where)
+    points, rows, columns = depth_to_points(depth, depth_scale_mm, intrinsics)
+    kept = crop_mask(points, range_mm=options.range_mm, box_mm=options.box_mm, T_box_points=T_body_view)
+    if len(points) and not kept.any():
+        raise ConversionError(f"crop removes every point of {where}; widen range_mm/box_mm")
+    occluders = np.zeros(depth.shape, dtype=bool)
+    if color_rgb is not None and options.chroma is not None:
+        occluders = options.chroma.occluder_mask(color_rgb)
+        kept &= options.chroma.keep_mask(color_rgb)[rows, columns]
+    points, rows, columns = points[kept], rows[kept], columns[kept]
+    if options.outlier_neighbours > 0:
+        inliers = ~outlier_mask(points, options.outlier_neighbours, options.outlier_std_ratio)
+        points, rows, columns = points[inliers], rows[inliers], columns[inliers]
+    visibility = np.zeros(depth.shape, dtype=bool)
+    visibility[rows, columns] = True
+    if options.target_points is not None:
+        chosen = downsample(points, options.target_points, options.downsample, options.seed)
+        points, rows, columns = points[chosen], rows[chosen], columns[chosen]
+    points_body = points @ T_body_view[:3, :3].T + T_body_view[:3, 3]
+    return CleanedView(
+        points_body=points_body.astype(np.float32),
+        rows=rows,
+        columns=columns,
+        colors=None if color_rgb is None else np.asarray(color_rgb[rows, columns], dtype=np.uint8),
+        visibility=visibility,
+        occluders=occluders,
+    )

@@ -1,0 +1,110 @@
+"""``register``: every external view's extrinsics by ICP on captures of a target, written to a new mapping.
+
+Each view's first depth frames of the target are back-projected (cropped by the view's
+``processing.range_mm`` when given, to leave the background out) and registered onto the
+reference view from the mapping's ``T_world_view`` guesses (``capture.registration``). The new
+mapping carries the transforms with their provenance (method ``icp``, fitness, inlier RMSE),
+which ``convert`` then stores in ``/cameras/external/<view>``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from softprop_data.capture.cleaning import crop_mask
+from softprop_data.capture.depth import depth_to_points
+from softprop_data.capture.mapping import CaptureMapping, RegistrationMapping, ViewMapping, write_mapping
+from softprop_data.capture.records import CameraInfo, CameraInfoMessage, DepthMessage
+from softprop_data.capture.registration import Registration, register_views
+from softprop_data.converters.base import ReaderOptions, SourceReader
+from softprop_data.converters.pipeline import ConvertOptions, open_session_reader, plan_conversion
+from softprop_data.errors import ConversionError
+
+__all__ = ["register_extrinsics"]
+
+
+def _target_cloud(
+    reader: SourceReader, view: ViewMapping, info: CameraInfo, frames: int, where: str
+) -> npt.NDArray[np.float64]:
+    clouds = []
+    for message in reader.messages([view.depth]):
+        if not isinstance(message, DepthMessage):
+            continue
+        depth = np.asarray(message.depth)
+        if depth.shape[:2] != (info.height, info.width):
+            raise ConversionError(
+                f"{where}: view {view.name}: depth is {depth.shape[1]}x{depth.shape[0]} but its intrinsics are for "
+                f"{info.width}x{info.height}; fix the camera info"
+            )
+        points = depth_to_points(depth, message.depth_scale_mm, np.asarray(info.intrinsics)).points
+        if view.processing is not None and view.processing.range_mm is not None:
+            points = points[crop_mask(points, range_mm=view.processing.range_mm)]
+        clouds.append(points)
+        if len(clouds) == frames:
+            break
+    if not clouds or not sum(len(cloud) for cloud in clouds):
+        raise ConversionError(f"{where}: view {view.name} has no depth of the target on {view.depth!r}; record it")
+    return np.concatenate(clouds)
+
+
+def _intrinsics(reader: SourceReader, mapping: CaptureMapping, where: str) -> dict[str, CameraInfo]:
+    wanted = {view.camera_info for view in mapping.views}
+    infos: dict[str, CameraInfo] = {}
+    for message in reader.messages(sorted(wanted)):
+        if isinstance(message, CameraInfoMessage) and message.stream not in infos:
+            infos[message.stream] = message.info
+            if len(infos) == len(wanted):
+                break
+    for view in mapping.views:
+        if view.camera_info not in infos:
+            raise ConversionError(f"{where}: intrinsics missing for depth view {view.name} ({view.camera_info!r})")
+    return {view.name: infos[view.camera_info] for view in mapping.views}
+
+
+def register_extrinsics(
+    source: str | os.PathLike[str],
+    output: str | os.PathLike[str],
+    *,
+    mapping_path: str | os.PathLike[str] | None = None,
+    reference: str | None = None,
+    frames: int = 5,
+    max_distance_mm: float = 20.0,
+    min_fitness: float = 0.5,
+) -> dict[str, Registration]:
+    """Register the views of the target recording ``source``; write the updated mapping to ``output``."""
+    mapping, _, plans = plan_conversion([Path(source)], None if mapping_path is None else Path(mapping_path))
+    if len(mapping.views) < 2:
+        raise ConversionError(f"{source}: the mapping has {len(mapping.views)} view; registration needs at least two")
+    reference = reference or mapping.views[0].name
+    if reference not in {view.name for view in mapping.views}:
+        raise ConversionError(
+            f"{source}: no view {reference!r} to register onto; the mapping has {[v.name for v in mapping.views]}"
+        )
+    plan = plans[0]
+    where = str(plan.path)
+    options = ReaderOptions(mapping.source.length_unit)
+    with open_session_reader(plan.path, mapping, options, ConvertOptions()) as reader:
+        available = {topic.topic for topic in reader.topics()}
+        for view in mapping.views:
+            for topic in (view.depth, view.camera_info):
+                if topic not in available:
+                    raise ConversionError(f"{where}: topic {topic!r} of view {view.name} is not in the recording")
+        infos = _intrinsics(reader, mapping, where)
+        clouds = {view.name: _target_cloud(reader, view, infos[view.name], frames, where) for view in mapping.views}
+    initial = {view.name: np.asarray(view.T_world_view, dtype=np.float64) for view in mapping.views}
+    found = register_views(clouds, initial, reference, max_distance_mm=max_distance_mm, min_fitness=min_fitness)
+    views = tuple(
+        dataclasses.replace(
+            view,
+            T_world_view=found[view.name].T_world_view,
+            registration=RegistrationMapping("icp", found[view.name].fitness, found[view.name].rmse_mm),
+        )
+        for view in mapping.views
+    )
+    write_mapping(Path(output), dataclasses.replace(mapping, views=views))
+    return found
