@@ -263,7 +263,7 @@ def clean_view(
     points, rows, columns = depth_to_points(depth, depth_scale_mm, intrinsics)
     kept = crop_mask(points, range_mm=options.range_mm, box_mm=options.box_mm, T_box_points=T_body_view)
     if len(points) and not kept.any():
-        raise ConversionError(f"crop removes every point of {where}; widen range_mm/box_mm")
+        raise ConversionError(f"{where}: the crop removes every point; widen range_mm or box_mm in the mapping")
     occluders = np.zeros(depth.shape, dtype=bool)
     if color_rgb is not None and options.chroma is not None:
         occluders = options.chroma.occluder_mask(color_rgb)

@@ -257,9 +257,14 @@ class _SessionConverter:
                 infos[message.stream] = message.info
                 if len(infos) == len(wanted):
                     break
-        missing = sorted(wanted - set(infos))
-        if missing:
-            raise ConversionError(f"{self.where}: no camera info message on {', '.join(missing)}; record calibration")
+        for owner, topic in [(f"camera {c.name}", c.camera_info) for c in self.mapping.cameras] + [
+            (f"depth view {v.name}", v.camera_info) for v in self.mapping.views
+        ]:
+            if topic not in infos:
+                raise ConversionError(
+                    f"{self.where}: intrinsics missing for {owner}: no camera info message on {topic!r}; "
+                    "record the calibration or fix the mapping"
+                )
         calibration = _Calibration()
         for camera in self.mapping.cameras:
             info = infos[camera.camera_info]

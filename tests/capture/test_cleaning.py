@@ -219,7 +219,7 @@ def test_clean_view_without_colour_or_cleaning_steps_keeps_every_valid_pixel() -
 def test_a_crop_that_removes_every_point_names_the_view_and_frame() -> None:
     render, T_body_view = captures("balloon", 1)[0]
     with pytest.raises(
-        ConversionError, match=r"crop removes every point of view kinect0 in frame 7; widen range_mm/box_mm"
+        ConversionError, match=r"view kinect0 in frame 7: the crop removes every point; widen range_mm or box_mm"
     ):
         clean_view(
             render.depth,

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
+import cv2
 import numpy as np
+import pytest
 
 from softprop_data.capture.depth import depth_to_points
 
@@ -25,3 +30,31 @@ def test_depth_units_scale_to_millimetres_and_invalid_returns_are_dropped() -> N
     depth = np.array([[1.5, np.nan], [0.0, np.inf]], dtype=np.float32)
     projection = depth_to_points(depth, 1000.0, intrinsics)
     assert projection.points.tolist() == [[-15.0, -15.0, 1500.0]]
+
+
+SHARED = Path(__file__).resolve().parents[3] / "shared" / "external" / "open3d_rgbd"
+
+
+@pytest.mark.skipif(not SHARED.is_dir(), reason="../shared/external/open3d_rgbd is absent")
+def test_primesense_depth_back_projects_to_the_cloud_open3d_makes() -> None:
+    from softprop_data._open3d import open3d
+
+    o3d = open3d()
+    calibration = json.loads((SHARED / "camera_primesense.json").read_text())
+    intrinsics = np.asarray(calibration["intrinsic_matrix"], dtype=np.float64).reshape(3, 3).T  # stored column-major
+    depth = cv2.imread(str(SHARED / "depth" / "00000.png"), cv2.IMREAD_UNCHANGED)
+    ours = depth_to_points(depth, 1.0, intrinsics).points
+    camera = o3d.camera.PinholeCameraIntrinsic(
+        calibration["width"],
+        calibration["height"],
+        intrinsics[0, 0],
+        intrinsics[1, 1],
+        intrinsics[0, 2],
+        intrinsics[1, 2],
+    )
+    theirs = o3d.geometry.PointCloud.create_from_depth_image(
+        o3d.geometry.Image(depth), camera, depth_scale=1.0, depth_trunc=1e9, project_valid_depth_only=True
+    )
+    reference = np.asarray(theirs.points)
+    assert ours.shape == reference.shape
+    np.testing.assert_allclose(ours, reference, atol=1e-3)  # open3d computes in float32

@@ -357,3 +357,37 @@ def test_processing_keys_out_the_curtain_and_bounds_every_cloud(converted: dict[
                     assert len(cloud.points) <= 4096
                     assert cloud.visibility is not None and cloud.visibility.sum() >= len(cloud.points)
                     assert np.linalg.norm(cloud.points, axis=1).max() < 250.0  # the balloon, not the curtain
+
+
+def test_a_depth_view_without_intrinsics_is_named(exports: dict[str, Path], tmp_path: Path) -> None:
+    folder = _copy_export(exports["raw"], tmp_path / "raw")
+    for session in ("s01", "s02"):
+        index = folder / session / "streams" / "kinect1" / "camera_info" / "index.csv"
+        index.write_text(index.read_text().splitlines()[0] + "\n")
+    with pytest.raises(
+        ConversionError,
+        match=r"intrinsics missing for depth view kinect1: no camera info message on 'kinect1/camera_info'",
+    ):
+        convert([folder], tmp_path / "x.h5")
+
+
+def test_a_depth_image_of_another_size_than_its_intrinsics_is_named(exports: dict[str, Path], tmp_path: Path) -> None:
+    folder = _copy_export(exports["raw"], tmp_path / "raw")
+    for session in ("s01", "s02"):
+        info = folder / session / "streams" / "kinect0" / "camera_info" / "000000.json"
+        calibration = json.loads(info.read_text())
+        calibration["width"] = 64
+        info.write_text(json.dumps(calibration))
+    with pytest.raises(ConversionError, match=r"view kinect0, frame .*(differs|but its intrinsics are for)"):
+        convert([folder], tmp_path / "x.h5")
+
+
+def test_a_crop_that_removes_every_point_is_named(exports: dict[str, Path], tmp_path: Path) -> None:
+    folder = _copy_export(exports["raw"], tmp_path / "raw")
+    mapping = folder / "mapping.toml"
+    mapping.write_text(
+        mapping.read_text().replace("[views.kinect0.processing]", "[views.kinect0.processing]\nrange_mm = [1.0, 2.0]")
+    )
+    with pytest.raises(ConversionError, match=r"view kinect0, frame at .* ns: the crop removes every point"):
+        convert([folder], tmp_path / "x.h5")
+    assert not (tmp_path / "x.h5").exists()
