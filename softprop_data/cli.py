@@ -44,7 +44,7 @@ ExistingFile = click.Path(exists=False, dir_okay=False, path_type=Path)
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="softprop-data", prog_name="softprop-data")
 def main() -> None:
-    """Soft-robot proprioception datasets: convert, check, split, score."""
+    """Soft-robot proprioception datasets: simulate, convert, register, validate, inspect."""
 
 
 @main.command()
@@ -147,7 +147,7 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
     show_default=True,
     help="Recording sessions, one operator each.",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Same seed, same data.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Same seed, same data.")
 @click.option(
     "--format",
     "fmt",
@@ -221,6 +221,11 @@ def simulate(
 
     if output.exists() and not overwrite:
         raise click.UsageError(f"{output} already exists; pass --overwrite to replace it")
+    if fmt == "hdf5" and output.is_dir():
+        raise click.UsageError(f"{output} is a folder; give a file name for --format hdf5")
+    truth_file = output.with_name(output.name + ".truth.h5")
+    if truth and truth_file.exists() and not overwrite:
+        raise click.UsageError(f"{truth_file} already exists; pass --overwrite to replace it")
     if frames < sessions:
         raise click.UsageError(
             f"--frames {frames} cannot fill --sessions {sessions}; give at least one frame per session"
@@ -356,12 +361,24 @@ def convert(
     """Convert recordings (ROS bags, LCM logs, raw or legacy DeepSoRo folders, or an export folder) to a dataset."""
     from softprop_data.converters import ConvertOptions, inspect_source
     from softprop_data.converters import convert as run_conversion
-    from softprop_data.converters.inspect import starter_mapping_text
+    from softprop_data.converters.inspect import inspect_export, starter_mapping_text
     from softprop_data.converters.raw import RawPattern
 
     if inspect:
         if len(sources) != 1:
             raise click.UsageError("--inspect takes exactly one SOURCE")
+        if (sources[0] / "mapping.toml").is_file():
+            inspections = inspect_export(sources[0])
+            if as_json:
+                _print_json([inspection.to_dict() for inspection in inspections])
+                return
+            for inspection in inspections:
+                click.echo(f"{inspection.path} ({inspection.kind})")
+                click.echo("topic\ttype\tcount\trate\tspan\tfirst_ns")
+                for line in inspection.lines():
+                    click.echo(line)
+            click.echo(f"mapping: {sources[0] / 'mapping.toml'}")
+            return
         inspection = inspect_source(sources[0], type_paths=lcm_types)
         if as_json:
             _print_json(inspection.to_dict())

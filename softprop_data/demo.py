@@ -54,6 +54,16 @@ def _already_done(path: Path, config: SimulationConfig) -> bool:
     return same and not validate(path)
 
 
+def _recorded_from(export: Path, config: SimulationConfig) -> bool:
+    """The export folder was recorded from this configuration (its mapping cites the config's sha256)."""
+    from softprop_data.capture.mapping import read_mapping
+
+    try:
+        return read_mapping(export / "mapping.toml").source.sha256 == config.sha256()
+    except SoftPropError:
+        return False
+
+
 def _convert_stage(
     folder: Path, config: SimulationConfig, echo: Echo, progress: ProgressFactory, overwrite: bool
 ) -> Path:
@@ -62,7 +72,7 @@ def _convert_stage(
     export = folder / "balloon-rosbag2"
     output = folder / "balloon-from-rosbag2.h5"
     echo(f"[3] record the balloon as ROS2 bags ({recording.frames} frames) and convert them back")
-    if output.exists() and not overwrite and not validate(output):
+    if output.exists() and not overwrite and _recorded_from(export, recording) and not validate(output):
         echo(f"    {output} is already done (use --overwrite to make it again)")
         return output
     simulate(recording, export, "rosbag2", overwrite=True, progress=progress("record rosbag2", recording.frames))

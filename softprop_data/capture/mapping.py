@@ -206,6 +206,7 @@ class SyncMapping:
 
     reference: str
     tolerance_ms: float = DEFAULT_TOLERANCE_MS
+    offsets_ms: Mapping[str, float] = field(default_factory=dict)  # topic -> ms added to its stamps before pairing
 
 
 @dataclass(frozen=True)
@@ -288,7 +289,13 @@ def _to_toml(mapping: CaptureMapping) -> dict[str, Any]:
                 "rig_metadata": json.dumps(dict(source.rig_metadata), sort_keys=True),
             }
         ),
-        "sync": {"reference": mapping.sync.reference, "tolerance_ms": float(mapping.sync.tolerance_ms)},
+        "sync": _without_none(
+            {
+                "reference": mapping.sync.reference,
+                "tolerance_ms": float(mapping.sync.tolerance_ms),
+                "offsets_ms": {topic: float(value) for topic, value in mapping.sync.offsets_ms.items()} or None,
+            }
+        ),
         "order": {
             "cameras": [camera.name for camera in mapping.cameras],
             "views": [view.name for view in mapping.views],
@@ -781,11 +788,22 @@ def read_mapping(path: Path) -> CaptureMapping:
     sync_table = root.table("sync", required=False)
     sync = default_sync(cameras, streams)
     if sync_table is not None:
+        offsets_table = sync_table.table("offsets_ms", required=False)
+        offsets = {}
+        if offsets_table is not None:
+            offsets = {topic: float(offsets_table.number(topic)) for topic in list(offsets_table.data)}
+            offsets_table.finish()
         sync = SyncMapping(
             reference=sync_table.string("reference", sync.reference),
             tolerance_ms=sync_table.number("tolerance_ms", sync.tolerance_ms, positive=True),
+            offsets_ms=offsets,
         )
         sync_table.finish()
+    if sync.reference not in {camera.image for camera in cameras}:
+        raise root.fail(
+            "sync.reference",
+            f"is {sync.reference!r}, not the image topic of an internal camera ({', '.join(c.image for c in cameras)})",
+        )
     root.finish()
     return CaptureMapping(
         source=source,

@@ -28,7 +28,7 @@ from softprop_data.capture.mapping import (
 )
 from softprop_data.converters.base import SourceReader, TopicInfo, sha256_of_paths
 
-__all__ = ["SourceInspection", "inspect_source", "starter_mapping", "starter_mapping_text"]
+__all__ = ["SourceInspection", "inspect_export", "inspect_source", "starter_mapping", "starter_mapping_text"]
 
 
 @dataclass(frozen=True)
@@ -173,6 +173,15 @@ def inspect_source(
     with reader:
         topics = tuple(reader.topics())
     return SourceInspection(source, kind, topics)
+
+
+def inspect_export(folder: str | os.PathLike[str]) -> list[SourceInspection]:
+    """Each session recording of an export folder (one holding mapping.toml), inspected."""
+    from softprop_data.capture.mapping import read_mapping
+
+    root = Path(folder)
+    mapping = read_mapping(root / "mapping.toml")
+    return [inspect_source(root / session.recording, mapping.source.kind) for session in mapping.sessions]
 
 
 def starter_mapping_text(inspection: SourceInspection) -> str:

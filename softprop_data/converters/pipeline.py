@@ -8,6 +8,7 @@ it was. The pipeline streams: memory stays bounded however long the recording is
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 from collections.abc import Callable, Iterator, Sequence
@@ -36,7 +37,7 @@ from softprop_data.capture.registration import normalization_for
 from softprop_data.converters.base import BadMessage, OnError, ReaderOptions, SourceReader, sha256_of_paths
 from softprop_data.converters.raw import RawPattern
 from softprop_data.converters.sync import Synchroniser, SyncReport
-from softprop_data.errors import ConversionError
+from softprop_data.errors import ConversionError, RecordError
 from softprop_data.format.imagecodec import decode_image
 from softprop_data.format.records import (
     NAME_PATTERN,
@@ -51,7 +52,7 @@ from softprop_data.format.records import (
     SourceInfo,
     ViewCloud,
 )
-from softprop_data.format.writer import DatasetWriter
+from softprop_data.format.writer import DatasetWriter, SessionWriter
 
 __all__ = ["ConversionResult", "ConvertOptions", "SessionPlan", "convert", "plan_conversion"]
 
@@ -206,6 +207,7 @@ class _SessionConverter:
         reader_options = ReaderOptions(mapping.source.length_unit, options.on_error, bad.append)
         self.bad = bad
         self.frames_without_tags = 0
+        self.views_without_color = 0
         self.bounds: list[npt.NDArray[np.float32]] = []  # per cloud: its bounding box, for the normalization
         self._cleaning: dict[str, CleaningOptions] = {}
         self.reader = open_session_reader(plan.path, mapping, reader_options, options)
@@ -313,17 +315,22 @@ class _SessionConverter:
         return Synchroniser(anchor, required, [topic for topic in optional if topic], round(tolerance * 1e6))
 
     def _monotonic(self, messages: Iterator[Message]) -> Iterator[Message]:
+        """Messages on the common clock (the mapping's known offsets applied), each stream strictly increasing."""
         last: dict[str, int] = {}
+        offsets = {topic: round(value * 1e6) for topic, value in self.mapping.sync.offsets_ms.items()}
         for message in messages:
+            offset = offsets.get(message.stream)
+            if offset:
+                message = dataclasses.replace(message, time_ns=message.time_ns + offset)
             previous = last.get(message.stream)
-            if previous is not None and message.time_ns < previous:
+            if previous is not None and message.time_ns <= previous:
                 problem = (
-                    f"{self.where}: topic {message.stream!r}: timestamps go backwards ({previous} then "
+                    f"{self.where}: topic {message.stream!r}: timestamps do not increase ({previous} then "
                     f"{message.time_ns} ns); fix the recording's clock or pass --on-error skip"
                 )
                 if self.options.on_error == "fail":
                     raise ConversionError(problem)
-                self.bad.append(BadMessage(self.where, message.stream, message.time_ns, "timestamp goes backwards"))
+                self.bad.append(BadMessage(self.where, message.stream, message.time_ns, "timestamp does not increase"))
                 continue
             last[message.stream] = message.time_ns
             yield message
@@ -425,10 +432,14 @@ class _SessionConverter:
         body_view = body_world @ np.asarray(record.extrinsics, dtype=np.float64)
         color_message = messages.get(view.color) if view.color is not None else None
         color_image = self._pixels(color_message) if isinstance(color_message, ImageMessage) else None
+        scale = self._depth_scale(view, message)
+        if isinstance(message, DepthMessage) and view.color is not None and color_image is None:
+            self.views_without_color += 1  # colour and depth come as a pair; a lone depth image is left out
+            return None
         if isinstance(message, DepthMessage) and view.processing is not None:
             cleaned = clean_view(
                 np.asarray(message.depth),
-                message.depth_scale_mm,
+                scale,
                 np.asarray(record.intrinsics),
                 color_image,
                 self._cleaning_options(view),
@@ -449,7 +460,7 @@ class _SessionConverter:
                     f"{depth.shape[1]}x{depth.shape[0]} but its intrinsics are for "
                     f"{record.resolution[0]}x{record.resolution[1]}; fix the camera info"
                 )
-            projection = depth_to_points(depth, message.depth_scale_mm, np.asarray(record.intrinsics))
+            projection = depth_to_points(depth, scale, np.asarray(record.intrinsics))
             points = projection.points
             if color_image is not None and color_image.shape[:2] == depth.shape[:2]:
                 colors = color_image[projection.rows, projection.columns]
@@ -464,6 +475,13 @@ class _SessionConverter:
             return None
         body_points = points @ body_view[:3, :3].T + body_view[:3, 3]
         return ViewCloud(body_points.astype(np.float32), colors=colors)
+
+    @staticmethod
+    def _depth_scale(view: ViewMapping, message: Message) -> float:
+        """Integer depth is in the units the mapping's depth_scale_mm gives; float depth carries its own unit."""
+        if isinstance(message, DepthMessage) and np.asarray(message.depth).dtype.kind in "iu":
+            return float(view.depth_scale_mm)
+        return float(message.depth_scale_mm) if isinstance(message, DepthMessage) else 1.0
 
     def _cleaning_options(self, view: ViewMapping) -> CleaningOptions:
         if view.name not in self._cleaning:
@@ -582,6 +600,19 @@ def _same_calibration(first: _Calibration, other: _Calibration, where: str) -> N
             )
 
 
+def _append(
+    session: SessionWriter, frame: Frame, plan: SessionPlan, options: ConvertOptions, bad: list[BadMessage]
+) -> None:
+    """Write one frame; a frame the writer refuses is named by its source and stamp, or skipped."""
+    try:
+        session.append(frame)
+    except RecordError as error:
+        if options.on_error == "skip":
+            bad.append(BadMessage(str(plan.path), "frame", frame.time_ns, str(error)))
+            return
+        raise ConversionError(f"{plan.path}: frame at {frame.time_ns} ns was refused: {error}") from error
+
+
 def _source_sha256(plans: Sequence[SessionPlan], mapping_file: Path | None) -> str:
     """sha256 over the mapping file and every recording, in session order."""
     digest = hashlib.sha256()
@@ -651,13 +682,14 @@ def convert(
                 info = _session_info(plan, options, None, len(plans) == 1)
                 with writer.session(info) as session:
                     for frame in converter.frames(calibration, progress):
-                        session.append(frame)
+                        _append(session, frame, plan, options, bad)
                     report = converter.synchroniser.report()
                     if session.frame_count == 0 and converter.frames_without_tags:
                         raise ConversionError(
                             f"{plan.path}: no tag of the mapping's layout was seen in any of "
                             f"{converter.frames_without_tags} frames; check body.pose (family, size_mm, tag ids) "
-                            "and that the views' colour images show the tags"
+                            "and that the views' colour images show the tags large enough (a tag needs about "
+                            "15 pixels across)"
                         )
                     if session.frame_count == 0:
                         raise _no_frames_error(str(plan.path), report)
@@ -672,6 +704,8 @@ def convert(
                     echo(f"{plan.path}: session {info.id}")
                     for line in report.lines():
                         echo("  " + line)
+                    if converter.views_without_color:
+                        echo(f"  {converter.views_without_color} depth images without their colour image were left out")
                     if converter.frames_without_tags:
                         action = "dropped" if mapping.body.pose.on_missing == "drop" else "kept with an invalid pose"
                         echo(f"  {converter.frames_without_tags} frames without a tag in view were {action}")

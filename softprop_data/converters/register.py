@@ -77,7 +77,7 @@ def register_extrinsics(
     min_fitness: float = 0.5,
 ) -> dict[str, Registration]:
     """Register the views of the target recording ``source``; write the updated mapping to ``output``."""
-    mapping, _, plans = plan_conversion([Path(source)], None if mapping_path is None else Path(mapping_path))
+    mapping, folder, plans = plan_conversion([Path(source)], None if mapping_path is None else Path(mapping_path))
     if len(mapping.views) < 2:
         raise ConversionError(f"{source}: the mapping has {len(mapping.views)} view; registration needs at least two")
     reference = reference or mapping.views[0].name
@@ -97,7 +97,10 @@ def register_extrinsics(
         infos = _intrinsics(reader, mapping, where)
         clouds = {view.name: _target_cloud(reader, view, infos[view.name], frames, where) for view in mapping.views}
     initial = {view.name: np.asarray(view.T_world_view, dtype=np.float64) for view in mapping.views}
-    found = register_views(clouds, initial, reference, max_distance_mm=max_distance_mm, min_fitness=min_fitness)
+    try:
+        found = register_views(clouds, initial, reference, max_distance_mm=max_distance_mm, min_fitness=min_fitness)
+    except ConversionError as error:
+        raise ConversionError(f"{where}: {error}") from error
     views = tuple(
         dataclasses.replace(
             view,
@@ -106,5 +109,29 @@ def register_extrinsics(
         )
         for view in mapping.views
     )
-    write_mapping(Path(output), dataclasses.replace(mapping, views=views))
+    destination = Path(output)
+    destination.parent.mkdir(parents=True, exist_ok=True)
+    moved = _relocated(mapping, folder, destination.parent)
+    write_mapping(destination, dataclasses.replace(moved, views=views))
     return found
+
+
+def _relocated(mapping: CaptureMapping, old: Path, new: Path) -> CaptureMapping:
+    """The mapping with its relative paths (prototype, rest shape, recordings) rewritten for a file in ``new``."""
+
+    def moved(path: str) -> str:
+        relative = Path(os.path.relpath((old / path).resolve(), new.resolve())).as_posix()
+        if relative.startswith(".."):
+            raise ConversionError(
+                f"{new}: a mapping there could not reach {old / path} (mapping paths may not use '..'); "
+                f"write the registered mapping into {old} or a folder above the recordings"
+            )
+        return relative
+
+    body = dataclasses.replace(
+        mapping.body,
+        prototype=moved(mapping.body.prototype),
+        rest_shape=None if mapping.body.rest_shape is None else moved(mapping.body.rest_shape),
+    )
+    sessions = tuple(dataclasses.replace(session, recording=moved(session.recording)) for session in mapping.sessions)
+    return dataclasses.replace(mapping, body=body, sessions=sessions)

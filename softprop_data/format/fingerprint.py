@@ -68,6 +68,10 @@ class FingerprintHasher:
         return self._hash.hexdigest()
 
 
+def _text(value: object) -> str:
+    return value.decode("utf-8") if isinstance(value, bytes) else str(value)
+
+
 def _points_by_frame(
     points: h5py.Dataset, offsets: npt.NDArray[np.int64], block_rows: int = 1 << 20
 ) -> Iterator[npt.NDArray[np.float32]]:
@@ -87,7 +91,7 @@ def fingerprint_of_file(file: h5py.File, cameras: Sequence[str], views: Sequence
         base = file[f"sessions/{session}"]
         uids = base["frame_uid"].asstr()[()]
         image_sets = [(camera, base[f"images/{camera}"]) for camera in cameras]
-        encodings = [str(dataset.attrs["encoding"]) for _, dataset in image_sets]
+        encodings = [_text(dataset.attrs["encoding"]) for _, dataset in image_sets]
         clouds = []
         for view in views:
             group = base[f"clouds/{view}"]

@@ -346,7 +346,7 @@ class SoftPropDataset:
             source=attribute_text(group.attrs.get("source", "")),  # type: ignore[arg-type]
             valid=bool(group["valid"][local]),
             reprojection_error_px=error,
-            tags_seen=tuple(int(tag) for tag in tags.split(",") if tag),
+            tags_seen=tuple(int(tag) for tag in tags.split(",") if tag.strip().isdigit()),
         )
 
     def frame(self, index: int) -> Frame:

@@ -292,6 +292,13 @@ class _Validator:
                     break
         for view in names["view"]:
             self._check_offsets(file, f"{base}/clouds/{view}")
+            self._check_absent_visibility(file, f"{base}/clouds/{view}")
+        tags = file.get(f"{base}/pose/tags_seen")
+        if isinstance(tags, h5py.Dataset) and h5py.check_string_dtype(tags.dtype):
+            for index, text in enumerate(tags.asstr()[()]):
+                if not re.fullmatch(r"(\d+(,\d+)*)?", text):
+                    self.report(f"{base}/pose/tags_seen[{index}]", f"is {text!r}, not comma-separated tag ids")
+                    break
         for camera in names["camera"]:
             self._check_encoded_images(file, f"{base}/images/{camera}", camera)
 
@@ -330,6 +337,18 @@ class _Validator:
                 )
             if len(present_without):
                 self.report(f"{base}/present[{int(present_without[0])}]", "is true but the frame owns no points")
+
+    def _check_absent_visibility(self, file: h5py.File, base: str) -> None:
+        visibility, present = file.get(f"{base}/visibility"), file.get(f"{base}/present")
+        if not isinstance(visibility, h5py.Dataset) or not isinstance(present, h5py.Dataset):
+            return
+        flags = np.asarray(present[()])
+        if visibility.ndim != 3 or flags.shape != visibility.shape[:1] or flags.dtype != np.bool_:
+            return
+        for index in np.flatnonzero(~flags).tolist():
+            if np.any(visibility[index]):
+                self.report(f"{base}/visibility[{index}]", "marks pixels in a frame where the view is absent")
+                return
 
     def _check_encoded_images(self, file: h5py.File, path: str, camera: str) -> None:
         dataset = file.get(path)

@@ -383,9 +383,15 @@ class DatasetWriter:
         root.attrs["complete"] = True
         root.close()
         self._file = None
-        with open(self._temporary, "rb") as handle:
-            os.fsync(handle.fileno())
-        os.replace(self._temporary, self.path)
+        try:
+            with open(self._temporary, "rb") as handle:
+                os.fsync(handle.fileno())
+            os.replace(self._temporary, self.path)
+        except OSError as error:
+            self._temporary.unlink(missing_ok=True)
+            raise RecordError(
+                f"{self._where}: cannot replace it with the new dataset ({error}); choose another path"
+            ) from error
         return self.path
 
     def abort(self) -> None:
@@ -488,8 +494,12 @@ class SessionWriter:
         time_ns = self._check_time(frame.time_ns, place)
         stored_images = self._prepare_images(frame.images, place)
         clouds = self._prepare_clouds(frame.clouds, place)
-        self._prepare_pose(frame, place)
-
+        self._check_pose(frame, place)
+        for view, columns in self._clouds.items():
+            columns.check(clouds.get(view), place)
+        # every check passed: only now does anything reach the file
+        if self.frame_count == 0 and frame.pose is not None:
+            self._pose = self._pose_columns(frame.pose.source)
         self._time.append(np.array([time_ns], dtype=np.int64))
         self._uid.append([uid])
         for camera, (_encoding, payload) in stored_images:
@@ -576,27 +586,23 @@ class SessionWriter:
             prepared[name] = ViewCloud(points.astype(np.float32), colors, visibility)
         return prepared
 
-    def _prepare_pose(self, frame: Frame, place: str) -> None:
-        if self.frame_count == 0 and frame.pose is not None:
-            self._pose = self._pose_columns(frame.pose.source)
-        if (frame.pose is None) != (self._pose is None):
+    def _check_pose(self, frame: Frame, place: str) -> None:
+        if self.frame_count > 0 and (frame.pose is None) != (self._pose is None):
             raise RecordError(
                 f"{place}: body pose given in some frames of session {self.info.id!r} but not others; "
                 "give a pose in every frame (valid=False where unmeasured) or in none"
             )
         if frame.pose is None:
             return
-        if frame.pose.source != self._group["pose"].attrs["source"]:
+        sources = self._writer._schema.attribute("/sessions/{session}/pose", "source").enum or ()
+        if frame.pose.source not in sources:
+            raise RecordError(f"{place}: pose source {frame.pose.source!r}; use one of {list(sources)}")
+        if self._pose is not None and frame.pose.source != self._group["pose"].attrs["source"]:
             raise RecordError(f"{place}: pose source {frame.pose.source!r} differs from the session's first frame")
         if frame.pose.valid:
             _rigid(frame.pose.matrix, "body pose", place)
 
     def _pose_columns(self, source: str) -> dict[str, _Column]:
-        sources = self._writer._schema.attribute("/sessions/{session}/pose", "source").enum or ()
-        if source not in sources:
-            raise RecordError(
-                f"{self._writer._where}: session {self.info.id!r} pose source {source!r}; use one of {list(sources)}"
-            )
         group = self._group.create_group("pose")
         group.attrs["source"] = source
         return {
@@ -656,9 +662,24 @@ class _ViewColumns:
         self._seen_present = False
         self._total = 0
 
+    def check(self, cloud: ViewCloud | None, place: str) -> None:
+        """Colours and visibility are all-or-nothing over the present frames of a view."""
+        if cloud is None or not self._seen_present:
+            return
+        for what, given, column in (
+            ("colors", cloud.colors, self._colors),
+            ("visibility", cloud.visibility, self._visibility),
+        ):
+            if (given is None) != (column is None):
+                raise RecordError(
+                    f"{place}: view {self.view.name!r} {what} given in some present frames but not others; "
+                    "give them in every frame where the view is present, or in none"
+                )
+
     def append(self, cloud: ViewCloud | None, frame_index: int, place: str) -> None:
         if cloud is not None:
-            self._check_optional(cloud, frame_index, place)
+            if not self._seen_present:
+                self._create_optional(cloud, frame_index)
             self._points.append(cloud.points)
             self._total += len(cloud.points)
             self._seen_present = True
@@ -673,41 +694,30 @@ class _ViewColumns:
         self._offsets.append(np.array([self._total], dtype=np.int64))
         self._present.append(np.array([cloud is not None]))
 
-    def _check_optional(self, cloud: ViewCloud, frame_index: int, place: str) -> None:
-        """Colours and visibility are all-or-nothing over the present frames of a view."""
-        if not self._seen_present:
-            if cloud.colors is not None:
-                self._colors = _Column(
-                    self._group,
-                    "colors",
-                    np.uint8,
-                    (3,),
-                    chunk_rows=_POINTS_PER_CHUNK,
-                    flush_rows=_POINTS_PER_CHUNK,
-                    **self._compression,
-                )
-            if cloud.visibility is not None:
-                width, height = self.view.resolution
-                self._visibility = _Column(
-                    self._group,
-                    "visibility",
-                    np.bool_,
-                    (height, width),
-                    chunk_rows=1,
-                    flush_rows=1,
-                    initial_rows=frame_index,
-                    **self._compression,
-                )
-            return
-        for what, given, column in (
-            ("colors", cloud.colors, self._colors),
-            ("visibility", cloud.visibility, self._visibility),
-        ):
-            if (given is None) != (column is None):
-                raise RecordError(
-                    f"{place}: view {self.view.name!r} {what} given in some present frames but not others; "
-                    "give them in every frame where the view is present, or in none"
-                )
+    def _create_optional(self, cloud: ViewCloud, frame_index: int) -> None:
+        """The first present frame decides whether the view stores colours and visibility."""
+        if cloud.colors is not None:
+            self._colors = _Column(
+                self._group,
+                "colors",
+                np.uint8,
+                (3,),
+                chunk_rows=_POINTS_PER_CHUNK,
+                flush_rows=_POINTS_PER_CHUNK,
+                **self._compression,
+            )
+        if cloud.visibility is not None:
+            width, height = self.view.resolution
+            self._visibility = _Column(
+                self._group,
+                "visibility",
+                np.bool_,
+                (height, width),
+                chunk_rows=1,
+                flush_rows=1,
+                initial_rows=frame_index,
+                **self._compression,
+            )
 
     def finish(self) -> None:
         for column in (self._points, self._offsets, self._present, self._colors, self._visibility):

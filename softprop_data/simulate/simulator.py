@@ -244,7 +244,11 @@ class Simulation:
             tags=tags,
             rest_shape=self.body.rest.vertices.astype(np.float32),
             rest_faces=self.body.rest.faces,
-            extra={"simulator": self.config.sha256(), "max_points": self.config.max_points},
+            extra={
+                "simulator": self.config.sha256(),
+                "max_points": self.config.max_points,
+                "clock_offsets_ms": self.clock_offsets_ms(),
+            },
         )
 
     # -- the motion -----------------------------------------------------------------------
@@ -313,6 +317,14 @@ class Simulation:
             yield Frame(time_ns=start + round(time_s * 1e9), images=images, clouds={view.name: cloud}, pose=pose)
 
     # -- recordings -----------------------------------------------------------------------
+
+    def clock_offsets_ms(self) -> dict[str, float]:
+        """Per stream, what to add to its stamps to bring them onto the true clock (a measured rig calibration)."""
+        offsets = {f"{camera.name}/image": -self.config.internal_clock.offset_ns / 1e6 for camera in self.cameras}
+        for view in self.views:
+            for kind in ("depth", "color"):
+                offsets[f"{view.name}/{kind}"] = -self.config.kinect_clock.offset_ns / 1e6
+        return offsets
 
     def streams(self) -> tuple[StreamSpec, ...]:
         specs = []

@@ -125,7 +125,7 @@ def _copy_export(source: Path, target: Path) -> Path:
 def test_a_topic_missing_from_the_recording_is_named(exports: dict[str, Path], tmp_path: Path) -> None:
     folder = _copy_export(exports["raw"], tmp_path / "raw")
     mapping = folder / "mapping.toml"
-    mapping.write_text(mapping.read_text().replace('image = "cam0/image"', 'image = "cam9/image"'))
+    mapping.write_text(mapping.read_text().replace('"cam0/image"', '"cam9/image"'))
     with pytest.raises(ConversionError, match=r"topic 'cam9/image' \(camera cam0 images\).*not in the recording"):
         convert([folder], tmp_path / "x.h5")
     assert not (tmp_path / "x.h5").exists()
@@ -138,10 +138,10 @@ def test_timestamps_going_backwards_are_refused_or_skipped(exports: dict[str, Pa
     rows[2], rows[3] = rows[3], rows[2]
     with index.open("w", newline="") as handle:
         csv.writer(handle).writerows(rows)
-    with pytest.raises(ConversionError, match=r"kinect0/depth.*timestamps go backwards"):
+    with pytest.raises(ConversionError, match=r"kinect0/depth.*timestamps do not increase"):
         convert([folder], tmp_path / "x.h5")
     result = convert([folder], tmp_path / "y.h5", options=ConvertOptions(on_error="skip"))
-    assert [bad.reason for bad in result.bad_messages] == ["timestamp goes backwards"]
+    assert [bad.reason for bad in result.bad_messages] == ["timestamp does not increase"]
 
 
 def test_no_frame_within_the_tolerance_names_the_stream(exports: dict[str, Path], tmp_path: Path) -> None:
@@ -296,7 +296,8 @@ def test_a_toy_export_gets_its_body_frame_from_the_tags_within_2_mm_and_half_a_d
     simulation = Simulation(config)
     start = simulation.session_start_ns(0)
     with h5py.File(export / "truth.h5") as truth, open_dataset(result.path) as dataset:
-        stamps, true_ns = truth["s01/kinect0/stamp_ns"][()], truth["s01/kinect0/true_ns"][()]
+        offset = truth["s01/kinect0"].attrs["offset_ns"]  # the mapping's sync.offsets_ms undoes it
+        stamps, true_ns = truth["s01/kinect0/stamp_ns"][()] - offset, truth["s01/kinect0/true_ns"][()]
         assert len(dataset) >= 10
         for index in range(len(dataset)):
             pose = dataset.pose(index)

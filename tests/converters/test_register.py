@@ -156,3 +156,13 @@ def test_a_view_topic_missing_from_the_recording_is_named(tmp_path: Path, topic:
     mapping.write_text(mapping.read_text().replace(f'"{topic}"', '"nowhere/x"'))
     result = CliRunner().invoke(main, ["register", str(tmp_path / "capture"), "-o", str(tmp_path / "out.toml")])
     assert result.exit_code == 1 and "nowhere/x" in result.output
+
+
+def test_the_registered_mapping_can_live_in_another_folder_above_the_recordings(tmp_path: Path) -> None:
+    write_target_recording(tmp_path / "capture", (3.0, 25.0))
+    output = tmp_path / "registered.toml"  # one folder up from capture/
+    result = CliRunner().invoke(main, ["register", str(tmp_path / "capture"), "-o", str(output)])
+    assert result.exit_code == 0, result.output
+    mapping = read_mapping(output)
+    assert mapping.sessions[0].recording == "capture/target"
+    assert mapping.body.prototype == "capture/prototype.ply"

@@ -178,3 +178,32 @@ def test_an_absent_view_must_own_no_points(dataset_path: Path) -> None:
 def test_frame_uids_follow_the_session_and_index(dataset_path: Path) -> None:
     corrupt(dataset_path, lambda file: file["sessions/s02/frame_uid"].__setitem__(1, "s02/000009"))
     assert "/sessions/s02/frame_uid[1]" in locations(dataset_path)
+
+
+def test_tag_ids_must_be_comma_separated_numbers(dataset_path: Path) -> None:
+    corrupt(dataset_path, lambda file: file["sessions/s01/pose/tags_seen"].__setitem__(0, "a,b"))
+    assert "/sessions/s01/pose/tags_seen[0]" in locations(dataset_path)
+
+
+def test_an_absent_view_marks_no_visible_pixels(tmp_path: Path) -> None:
+    import dataclasses
+
+    from builders import SESSIONS, header, make_frames
+
+    from softprop_data.format import DatasetWriter
+
+    frames = make_frames(0, 3, with_pose=False)
+    frames[1] = dataclasses.replace(frames[1], clouds={"kinect1": frames[1].clouds["kinect1"]})
+    path = tmp_path / "absent.h5"
+    with DatasetWriter(path, **header()) as writer:
+        writer.write_session(SESSIONS[0], frames)
+    assert validate(path) == []
+
+    def mark(file: h5py.File) -> None:
+        visibility = file["sessions/s01/clouds/kinect0/visibility"]
+        frame = visibility[1]
+        frame[0, 0] = True
+        visibility[1] = frame
+
+    corrupt(path, mark)
+    assert "/sessions/s01/clouds/kinect0/visibility[1]" in locations(path)

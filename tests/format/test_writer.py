@@ -213,3 +213,18 @@ def test_fingerprint_depends_on_content_not_on_when_it_was_written(tmp_path: Pat
         writer.write_session(SESSIONS[0], make_frames(0, 2, with_pose=False))
     with open_dataset(changed) as c, open_dataset(unchanged) as d:
         assert c.fingerprint != d.fingerprint
+
+
+def test_a_refused_frame_leaves_the_session_consistent_for_the_next(tmp_path: Path) -> None:
+    frames = make_frames(0, 3, with_pose=True)
+    colourless = dataclasses.replace(frames[1], clouds={"kinect0": ViewCloud(frames[1].clouds["kinect0"].points)})
+    path = tmp_path / "x.h5"
+    with DatasetWriter(path, **header()) as writer, writer.session(SESSIONS[0]) as session:
+        session.append(frames[0])
+        with pytest.raises(RecordError, match="colors given in some present frames"):
+            session.append(colourless)
+        session.append(frames[1])
+        session.append(frames[2])
+    assert validate(path) == []
+    with open_dataset(path) as dataset:
+        assert len(dataset) == 3

@@ -14,6 +14,7 @@ import os
 import re
 import shutil
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Literal, get_args
 
@@ -288,7 +289,14 @@ def _mapping(
         cameras=camera_mappings,
         views=tuple(views),
         sessions=session_mappings,
-        sync=default_sync(camera_mappings, stream_mappings),
+        sync=replace(
+            default_sync(camera_mappings, stream_mappings),
+            offsets_ms={
+                streams[name].topic: float(offset)
+                for name, offset in dict(rig.extra.get("clock_offsets_ms", {})).items()
+                if name in streams
+            },
+        ),
         streams=stream_mappings,
     )
 
