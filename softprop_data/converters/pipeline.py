@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
+import re
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -143,12 +144,18 @@ def plan_conversion(
         if session is None:
             default = mapping.sessions[0] if mapping.sessions else None
             session = SessionMapping(
-                id=source.stem or source.name,
+                id=_session_id(source),
                 recording=source.name,
                 deformation=default.deformation if default else "free",
             )
         plans.append(SessionPlan(source, session))
     return mapping, mapping_path.parent, plans
+
+
+def _session_id(source: Path) -> str:
+    """A session id from a recording's name: characters a session name may not hold become '_'."""
+    name = re.sub(r"[^A-Za-z0-9_.-]", "_", source.stem or source.name).lstrip("_.-")[:64]
+    return name if NAME_PATTERN.fullmatch(name) else "s01"
 
 
 def _is_legacy(path: Path) -> bool:

@@ -310,7 +310,7 @@ def _read_capture(path: Path) -> list[_Stream]:
     except OSError as error:
         raise ConversionError(
             f"{path}: cannot read capture.json ({error.strerror}); a raw capture session folder needs one "
-            "(schemas/raw-capture-1.0.md), or pass a RawPattern for other layouts"
+            "(schemas/raw-capture-1.0.md); for another layout pass --raw-pattern (a RawPattern in Python)"
         ) from error
     except (UnicodeDecodeError, json.JSONDecodeError) as error:
         raise ConversionError(f"{path}: not valid JSON ({error}); fix or rewrite capture.json") from None

@@ -110,7 +110,10 @@ def migrate(source: str | os.PathLike[str], destination: str | os.PathLike[str])
             f"{source_path}: schema version {version_text(version)} is already readable as "
             f"{version_text(current)}; nothing to migrate"
         )
-    steps = migration_chain(version)
+    try:
+        steps = migration_chain(version)
+    except MigrationError as error:
+        raise MigrationError(f"{source_path}: {error}") from error
     with atomic_destination(destination_path) as final:
         current_file = source_path
         intermediates: list[Path] = []

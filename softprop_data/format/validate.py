@@ -61,8 +61,9 @@ def require_valid(path: str | os.PathLike[str], *, check_fingerprint: bool = Fal
         return
     first = problems[0]
     more = f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else ""
-    error_type = DatasetError if first.location == "/" else SchemaError
-    raise error_type(f"{first}{more}; run softprop-data validate {path} for the full list")
+    if first.location == "/":
+        raise DatasetError(f"{first.file}: {first.message}")
+    raise SchemaError(f"{first}{more}; run softprop-data validate {path} for the full list")
 
 
 def _without_file_prefix(error: SoftPropError, file: str) -> str:

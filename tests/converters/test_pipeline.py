@@ -392,3 +392,16 @@ def test_a_crop_that_removes_every_point_is_named(exports: dict[str, Path], tmp_
     with pytest.raises(ConversionError, match=r"view kinect0, frame at .* ns: the crop removes every point"):
         convert([folder], tmp_path / "x.h5")
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_a_recording_whose_name_is_not_a_session_id_gets_a_safe_one(exports: dict[str, Path], tmp_path: Path) -> None:
+    import shutil
+
+    folder = tmp_path / "takes"
+    folder.mkdir()
+    shutil.copy(exports["rosbag1"] / "s01.bag", folder / "my run #1.bag")
+    shutil.copy(exports["rosbag1"] / "mapping.toml", folder / "mapping.toml")
+    shutil.copy(exports["rosbag1"] / "body_prototype.ply", folder / "body_prototype.ply")
+    shutil.copy(exports["rosbag1"] / "body_rest.ply", folder / "body_rest.ply")
+    result = convert([folder / "my run #1.bag"], tmp_path / "one.h5")
+    assert list(result.reports) == ["my_run__1"]
