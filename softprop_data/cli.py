@@ -507,5 +507,118 @@ def register(
     click.echo(f"{output}: mapping with the registered extrinsics")
 
 
+@main.command()
+@click.argument("target", metavar="DATASET|show")
+@click.argument("manifest", required=False, type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--method",
+    type=click.Choice(["random", "session", "stratified", "temporal", "kfold"]),
+    default="session",
+    show_default=True,
+    help="How frames are assigned to parts.",
+)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Salt of the stable assignment.")
+@click.option("--ratio", default="5:1", show_default=True, help="train:test, e.g. 5:1.")
+@click.option(
+    "--val-ratio", type=float, default=0.0, show_default=True, help="Share of all frames for a validation part."
+)
+@click.option("--test-sessions", multiple=True, help="session: these sessions are the test part (repeatable).")
+@click.option(
+    "--fold",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="session/kfold: which fold is the test part.",
+)
+@click.option("--folds", type=click.IntRange(min=2), default=5, show_default=True, help="kfold: how many folds.")
+@click.option(
+    "--by", "by", default="deformation", show_default=True, help="stratified: the session attribute to stratify by."
+)
+@click.option(
+    "--block-s",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=5.0,
+    show_default=True,
+    help="temporal/kfold: block length in seconds.",
+)
+@click.option(
+    "--gap-ms",
+    type=click.FloatRange(min=0.0),
+    default=0.0,
+    show_default=True,
+    help="temporal/kfold: drop frames this close to another part.",
+)
+@click.option("--name", help="The split's name (default: dataset-method-seed).")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), help="The manifest to write.")
+@click.option("--overwrite", is_flag=True, help="Replace OUTPUT if it exists.")
+@click.option("--json", "as_json", is_flag=True, help="Print the manifest summary as JSON.")
+def split(
+    target: str,
+    manifest: Path | None,
+    method: str,
+    seed: int,
+    ratio: str,
+    val_ratio: float,
+    test_sessions: tuple[str, ...],
+    fold: int,
+    folds: int,
+    by: str,
+    block_s: float,
+    gap_ms: float,
+    name: str | None,
+    output: Path | None,
+    overwrite: bool,
+    as_json: bool,
+) -> None:
+    """Split DATASET into train/test (and val) parts with a leakage report; `split show FILE` prints a manifest."""
+    from softprop_data.splits import make_split, manifest_sha256, read_manifest, write_manifest
+
+    if target == "show":
+        if manifest is None:
+            raise click.UsageError("split show needs the manifest file")
+        shown = read_manifest(manifest)
+        _echo_split(shown, manifest_sha256(manifest), as_json)
+        return
+    if output is None:
+        raise click.UsageError("give -o split.json")
+    if output.exists() and not overwrite:
+        raise click.UsageError(f"{output} already exists; pass --overwrite to replace it")
+    try:
+        train_share, test_share = (float(part) for part in ratio.split(":"))
+    except ValueError:
+        raise click.BadParameter(f"{ratio!r} is not TRAIN:TEST, e.g. 5:1", param_hint="--ratio") from None
+    made = make_split(
+        Path(target),
+        method,  # type: ignore[arg-type]
+        seed=seed,
+        ratio=(train_share, test_share),
+        val_ratio=val_ratio,
+        test_sessions=test_sessions,
+        fold=fold,
+        folds=folds,
+        by=by,
+        block_s=block_s,
+        gap_ms=gap_ms,
+        name=name,
+        progress=_progress("leakage", None),
+    )
+    _echo_split(made, write_manifest(made, output), as_json, output)
+
+
+def _echo_split(manifest: Any, sha256: str, as_json: bool, path: Path | None = None) -> None:
+    if as_json:
+        _print_json({"sha256": sha256, **{k: v for k, v in manifest.to_dict().items() if k != "parts"}})
+        return
+    if path is not None:
+        click.echo(f"{path}: split {manifest.name} ({manifest.method}), sha256 {sha256}")
+    else:
+        click.echo(f"split {manifest.name} ({manifest.method}), sha256 {sha256}")
+    click.echo(f"  dataset {manifest.dataset_name}, fingerprint {manifest.dataset_fingerprint}")
+    for part in manifest.parts:
+        click.echo(f"  {part.name:<8}{len(part.frame_uids)} frames from sessions {', '.join(part.sessions)}")
+    if manifest.leakage is not None:
+        click.echo(f"  {manifest.leakage.verdict}")
+
+
 if __name__ == "__main__":
     main()

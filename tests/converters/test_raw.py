@@ -151,7 +151,7 @@ def test_pcd_clouds_are_read_with_open3d_in_the_recording_unit(tmp_path: Path) -
 
 
 def test_a_folder_without_capture_json_asks_for_a_pattern(tmp_path: Path) -> None:
-    with pytest.raises(ConversionError, match=r"capture\.json.*pass a RawPattern"):
+    with pytest.raises(ConversionError, match=r"capture\.json.*pass --raw-pattern"):
         RawCaptureReader(tmp_path).topics()
 
 
