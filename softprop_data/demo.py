@@ -2,7 +2,8 @@
 
 Stages so far: simulate a balloon capture (one camera, compliant deformation, occluding hands)
 and a toy capture (five cameras, free deformation, tags), validate both, and summarise them;
-then record the balloon as a ROS2 bag, as a rig would, and convert it back with its sync report.
+then record the balloon as a ROS2 bag, as a rig would, and convert it back with its sync report;
+then split the toy by session and at random, to show what the leakage report sees.
 Each stage's output is kept under the demo folder; a rerun resumes from the finished stages.
 """
 
@@ -19,6 +20,7 @@ from softprop_data.format.info import describe, summary_text
 from softprop_data.format.reader import attribute_text, open_hdf5
 from softprop_data.format.validate import validate
 from softprop_data.simulate import SimulationConfig, simulate
+from softprop_data.splits import make_split, write_manifest
 
 __all__ = ["DemoResult", "demo_configs", "run_demo"]
 
@@ -83,6 +85,19 @@ def _convert_stage(
     return output
 
 
+def _split_stage(folder: Path, dataset: Path, echo: Echo) -> None:
+    """Split the toy by whole sessions and at random over frames: the leakage report tells them apart."""
+    echo("[4] split the toy by session and at random over frames")
+    for method in ("session", "random"):
+        manifest = make_split(dataset, method)
+        path = folder / f"toy-split-{method}.json"
+        sha256 = write_manifest(manifest, path)
+        counts = ", ".join(f"{part.name} {len(part.frame_uids)}" for part in manifest.parts)
+        echo(f"    {path}: {counts}; sha256 {sha256[:16]}...")
+        if manifest.leakage is not None:
+            echo(f"      {manifest.leakage.verdict}")
+
+
 def run_demo(folder: Path, *, quick: bool, overwrite: bool, echo: Echo, progress: ProgressFactory) -> DemoResult:
     started = time.perf_counter()
     folder.mkdir(parents=True, exist_ok=True)
@@ -103,6 +118,7 @@ def run_demo(folder: Path, *, quick: bool, overwrite: bool, echo: Echo, progress
         echo(f"    validate: {path} is a valid softprop dataset")
         echo("    " + summary_text(describe(path)).replace("\n", "\n    "))
     datasets["balloon-from-rosbag2"] = _convert_stage(folder, demo_configs(quick)["balloon"], echo, progress, overwrite)
+    _split_stage(folder, datasets["toy"], echo)
     seconds = time.perf_counter() - started
     echo(f"demo finished in {seconds:.1f} s; everything is under {folder}/")
     return DemoResult(folder, datasets, seconds)

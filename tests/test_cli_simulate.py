@@ -66,12 +66,15 @@ def test_the_quick_demo_simulates_validates_summarises_and_resumes(tmp_path: Pat
         "compliant",
         "free",
         "sync on",
+        "leakage",
     ):
         assert expected in first.output
     assert sorted(path.name for path in folder.iterdir()) == [
         "balloon-from-rosbag2.h5",
         "balloon-rosbag2",
         "balloon.h5",
+        "toy-split-random.json",
+        "toy-split-session.json",
         "toy.h5",
     ]
     second = CliRunner().invoke(main, ["demo", "-o", str(folder), "--quick"])
