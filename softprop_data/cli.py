@@ -620,5 +620,61 @@ def _echo_split(manifest: Any, sha256: str, as_json: bool, path: Path | None = N
         click.echo(f"  {manifest.leakage.verdict}")
 
 
+@main.command()
+@click.argument("dataset", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option(
+    "--split",
+    "split_path",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    required=True,
+    help="The split manifest the submission was made for.",
+)
+@click.option(
+    "--submission",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="The predictions (softprop-submission HDF5).",
+)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Folder for results.json, per_frame.csv and plots (new or empty).",
+)
+@click.option("--part", default="test", show_default=True, help="The split part to score.")
+@click.option(
+    "--workers", type=click.IntRange(min=1), default=2, show_default=True, help="Threads scoring whole frames."
+)
+@click.option("--json", "as_json", is_flag=True, help="Print results.json instead of a table.")
+def score(
+    dataset: Path, split_path: Path, submission: Path, output: Path, part: str, workers: int, as_json: bool
+) -> None:
+    """Score SUBMISSION on a part of DATASET's split: Hausdorff, Chamfer, F-score, plain and occlusion-aware."""
+    from softprop_data.scoring.score import score_submission
+
+    result = score_submission(
+        dataset, split_path, submission, output, part=part, workers=workers, progress=_progress("score", None)
+    )
+    if as_json:
+        _print_json(result.results)
+        return
+    rows = ["hausdorff_mm", "chamfer_mm", "fscore@5mm", "fscore@10mm", "visible_hausdorff_mm", "legacy_deepsoro"]
+    click.echo(
+        f"{result.results['method']}: {result.results['frames']} frames of part {part}, "
+        f"{result.results['metric_version']}"
+    )
+    click.echo(f"  {'metric':<24}{'mean':>10}{'median':>10}{'max':>10}{'p95':>10}")
+    for name in rows:
+        stats = result.results.get(name)
+        if isinstance(stats, dict) and "mean" in stats:
+            label = name + (" (legacy)" if name == "legacy_deepsoro" else "")
+            click.echo(
+                f"  {label:<24}{stats['mean']:>10.3f}{stats['median']:>10.3f}{stats['max']:>10.3f}{stats['p95']:>10.3f}"
+            )
+    click.echo(f"  relative error {result.results['relative_error']:.4f} (mean Hausdorff / body size)")
+    click.echo(f"{result.output}: results.json, per_frame.csv, plots")
+
+
 if __name__ == "__main__":
     main()
