@@ -20,6 +20,9 @@ import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 
+# as `softprop-data score` does: worker threads take whole frames, so OpenMP inside pykdtree stays at one thread
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 import numpy as np
 import numpy.typing as npt
 

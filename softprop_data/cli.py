@@ -6,6 +6,7 @@ Bad data (any ``SoftPropError``) prints one line and exits 1; bad usage exits 2 
 from __future__ import annotations
 
 import json
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -651,6 +652,8 @@ def score(
     dataset: Path, split_path: Path, submission: Path, output: Path, part: str, workers: int, as_json: bool
 ) -> None:
     """Score SUBMISSION on a part of DATASET's split: Hausdorff, Chamfer, F-score, plain and occlusion-aware."""
+    # each worker thread scores whole frames; OpenMP inside pykdtree would only oversubscribe the cores
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     from softprop_data.scoring.score import score_submission
 
     result = score_submission(
