@@ -115,6 +115,9 @@ class _Validator:
             for binding in self._bindings(node, names):
                 self._check_node(file, node, binding)
         self._check_orders(file, names)
+        self._check_body(file)
+        for kind, camera in [("internal", c) for c in names["camera"]] + [("external", v) for v in names["view"]]:
+            self._check_intrinsics(file, f"/cameras/{kind}/{camera}/intrinsics")
         for session in names["session"]:
             self._check_session(file, session, names)
         structurally_sound = len(self.problems) == structural_before
@@ -277,8 +280,37 @@ class _Validator:
                         f"{group_path}/{name}", f"{placeholder} name is not allowed (letters, digits, '_', '.', '-')"
                     )
 
+    def _check_body(self, file: h5py.File) -> None:
+        prototype, rest, faces = (file.get(f"/body/{name}") for name in ("prototype", "rest_shape", "rest_faces"))
+        if isinstance(prototype, h5py.Dataset) and prototype.ndim == 2 and prototype.shape[0] == 0:
+            self.report("/body/prototype", "is empty; the decoders need at least one prototype point")
+        if isinstance(faces, h5py.Dataset) and faces.ndim == 2 and faces.shape[0]:
+            count = rest.shape[0] if isinstance(rest, h5py.Dataset) else 0
+            values = np.asarray(faces[()])
+            if values.min() < 0 or values.max() >= count:
+                self.report("/body/rest_faces", f"indexes vertices outside 0..{count - 1} of /body/rest_shape")
+
+    def _check_intrinsics(self, file: h5py.File, path: str) -> None:
+        node = file.get(path)
+        if not isinstance(node, h5py.Dataset) or node.shape != (3, 3):
+            return
+        matrix = np.asarray(node[()], dtype=np.float64)
+        if not (matrix[0, 0] > 0 and matrix[1, 1] > 0 and matrix[2, 2] == 1.0):
+            self.report(path, "must have positive focal lengths fx, fy and K[2, 2] = 1")
+
     def _check_session(self, file: h5py.File, session: str, names: dict[str, list[str]]) -> None:
         base = f"/sessions/{session}"
+        date = file[base].attrs.get("date") if base in file else None
+        if (
+            date is not None
+            and attribute_text(date)
+            and not re.fullmatch(r"\d{4}-\d{2}-\d{2}([T ].*)?", attribute_text(date))
+        ):
+            self.report(f"{base}/@date", f"is {attribute_text(date)!r}, not an ISO 8601 date (YYYY-MM-DD)")
+        times = file.get(f"{base}/time_ns")
+        usable = isinstance(times, h5py.Dataset) and times.ndim == 1 and times.shape[0] and times.dtype.kind == "i"
+        if usable and int(np.asarray(times[:1])[0]) < 0:
+            self.report(f"{base}/time_ns", "starts before the Unix epoch; times are ns since 1970-01-01 UTC")
         for member, expected in (("images", names["camera"]), ("clouds", names["view"])):
             group = file.get(f"{base}/{member}")
             if isinstance(group, h5py.Group) and sorted(group) != sorted(expected):

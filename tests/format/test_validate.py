@@ -207,3 +207,26 @@ def test_an_absent_view_marks_no_visible_pixels(tmp_path: Path) -> None:
 
     corrupt(path, mark)
     assert "/sessions/s01/clouds/kinect0/visibility[1]" in locations(path)
+
+
+@pytest.mark.parametrize(
+    ("change", "location"),
+    [
+        (lambda file: file["body/rest_faces"].__setitem__(0, [0, 1, 999]), "/body/rest_faces"),
+        (
+            lambda file: file["cameras/internal/cam0/intrinsics"].__setitem__(0, [0.0, 0.0, 4.0]),
+            "/cameras/internal/cam0/intrinsics",
+        ),
+        (lambda file: file["sessions/s01"].attrs.__setitem__("date", "last tuesday"), "/sessions/s01/@date"),
+        (lambda file: file["sessions/s01/time_ns"].__setitem__(0, -5), "/sessions/s01/time_ns"),
+    ],
+)
+def test_values_a_reader_would_trip_on_are_found(
+    dataset_path: Path, change: Callable[[h5py.File], None], location: str
+) -> None:
+    def add_faces(file: h5py.File) -> None:
+        file["body/rest_faces"] = np.array([[0, 1, 2], [1, 2, 3]], dtype=np.int32)
+
+    corrupt(dataset_path, add_faces)
+    corrupt(dataset_path, change)
+    assert location in locations(dataset_path)
