@@ -21,7 +21,7 @@ import numpy.typing as npt
 from softprop_data.capture.records import PoseMessage
 from softprop_data.errors import ConversionError
 
-__all__ = ["TransformTree", "matrix_from_quaternion"]
+__all__ = ["TransformTree", "invert_rigid", "matrix_from_quaternion"]
 
 Matrix = npt.NDArray[np.float64]
 
@@ -110,7 +110,7 @@ class TransformTree:
             if edge is not None:
                 result = result @ edge.at(time_ns)
             else:
-                result = result @ _invert(self._edges[(far, near)].at(time_ns))
+                result = result @ invert_rigid(self._edges[(far, near)].at(time_ns))
         return result
 
     def _add(self, parent: str, child: str, matrix: npt.ArrayLike, time_ns: int | None) -> None:
@@ -118,7 +118,7 @@ class TransformTree:
         if parent == child:
             raise ConversionError(f"a transform from frame {parent!r} to itself was given; drop it")
         if (child, parent) in self._edges:
-            parent, child, transform = child, parent, _invert(transform)
+            parent, child, transform = child, parent, invert_rigid(transform)
         edge = self._edges.setdefault((parent, child), _Edge(parent, child))
         edge.add(transform, time_ns)
         self._neighbours.setdefault(parent, set()).add(child)
@@ -155,11 +155,13 @@ def _rigid(matrix: npt.ArrayLike, parent: str, child: str) -> Matrix:
     return array
 
 
-def _invert(matrix: Matrix) -> Matrix:
-    rotation = matrix[:3, :3]
+def invert_rigid(matrix: npt.ArrayLike) -> Matrix:
+    """The inverse of a rigid 4x4 transform, exactly: (R, t) -> (R^T, -R^T t)."""
+    rigid = np.asarray(matrix, dtype=np.float64)
+    rotation = rigid[:3, :3]
     inverse = np.eye(4)
     inverse[:3, :3] = rotation.T
-    inverse[:3, 3] = -rotation.T @ matrix[:3, 3]
+    inverse[:3, 3] = -rotation.T @ rigid[:3, 3]
     return inverse
 
 

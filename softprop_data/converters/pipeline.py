@@ -35,6 +35,7 @@ from softprop_data.capture.records import (
     PoseMessage,
 )
 from softprop_data.capture.registration import normalization_for
+from softprop_data.capture.transforms import invert_rigid
 from softprop_data.converters.base import BadMessage, OnError, ReaderOptions, SourceReader, sha256_of_paths
 from softprop_data.converters.raw import RawPattern
 from softprop_data.converters.sync import Synchroniser, SyncReport
@@ -191,14 +192,6 @@ def open_session_reader(
 
         return RawCaptureReader(path, options, pattern=convert.raw_pattern)
     return open_reader(path, mapping.source.kind, options)
-
-
-def _rigid_inverse(matrix: Matrix) -> npt.NDArray[np.float64]:
-    inverse = np.eye(4)
-    rotation = np.asarray(matrix[:3, :3], dtype=np.float64)
-    inverse[:3, :3] = rotation.T
-    inverse[:3, 3] = -rotation.T @ np.asarray(matrix[:3, 3], dtype=np.float64)
-    return inverse
 
 
 class _SessionConverter:
@@ -416,7 +409,7 @@ class _SessionConverter:
         clouds: dict[str, ViewCloud] = {}
         if body_pose is not None and not body_pose.valid:
             return Frame(time_ns=time_ns, images=images, clouds=clouds, pose=body_pose)
-        body_world = _rigid_inverse(world_body)
+        body_world = invert_rigid(world_body)
         for view, record in zip(self.mapping.views, calibration.views, strict=True):
             cloud = self._view_cloud(view, messages, record, body_world, time_ns)
             if cloud is not None:

@@ -18,9 +18,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
 from softprop_data._atomic import temporary_sibling
+from softprop_data.capture.transforms import invert_rigid
 from softprop_data.format.reader import SoftPropDataset, open_dataset
 from softprop_data.metrics import (
     DEFAULT_TAUS_MM,
@@ -74,14 +74,6 @@ def _check_units(submission: SubmissionReader, view: str, body_size_mm: float, w
         )
 
 
-def _inverse(matrix: npt.NDArray[Any]) -> npt.NDArray[np.float64]:
-    inverse = np.eye(4)
-    rotation = np.asarray(matrix[:3, :3], dtype=np.float64)
-    inverse[:3, :3] = rotation.T
-    inverse[:3, 3] = -rotation.T @ np.asarray(matrix[:3, 3], dtype=np.float64)
-    return inverse
-
-
 def _jobs(dataset: SoftPropDataset, submission: SubmissionReader, order: Sequence[str]) -> Iterator[dict[str, Any]]:
     """One job per scored (frame, view): the prediction, the ground truth, what to filter it by."""
     position = {uid: index for index, uid in enumerate(submission.frame_uids)}
@@ -98,7 +90,7 @@ def _jobs(dataset: SoftPropDataset, submission: SubmissionReader, order: Sequenc
             prediction = submission.cloud(source, position[uid])
             keep = None
             if cloud.visibility is not None:
-                T_view_body = _inverse(np.asarray(view.extrinsics)) @ world_body
+                T_view_body = invert_rigid(np.asarray(view.extrinsics)) @ world_body
                 keep = occluded_filter(prediction, T_view_body, np.asarray(view.intrinsics), cloud.visibility)
             yield {
                 "frame_uid": uid,
