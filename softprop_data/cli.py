@@ -679,5 +679,46 @@ def score(
     click.echo(f"{result.output}: results.json, per_frame.csv, plots")
 
 
+@main.command()
+@click.argument("name", type=click.Choice(["knn", "rest"]))
+@click.argument("dataset", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option(
+    "--split",
+    "split_path",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    required=True,
+    help="The split: the baseline fits on its train part.",
+)
+@click.option(
+    "-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True, help="The submission to write."
+)
+@click.option("--part", default="test", show_default=True, help="The split part to predict.")
+@click.option(
+    "--dims",
+    type=click.IntRange(min=1),
+    default=512,
+    show_default=True,
+    help="knn: PCA components (capped by the training size).",
+)
+@click.option("--overwrite", is_flag=True, help="Replace OUTPUT if it exists.")
+@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
+def baseline(
+    name: str, dataset: Path, split_path: Path, output: Path, part: str, dims: int, overwrite: bool, as_json: bool
+) -> None:
+    """Fit a reference baseline (the paper's knn, or the rest shape) and write its submission."""
+    from softprop_data.baselines import run_baseline
+
+    if output.exists() and not overwrite:
+        raise click.UsageError(f"{output} already exists; pass --overwrite to replace it")
+    summary = run_baseline(name, dataset, split_path, output, part=part, dims=dims, progress=_progress(name, None))
+    if as_json:
+        _print_json(summary)
+        return
+    click.echo(
+        f"{output}: {name} predictions for {summary['frames']} frames, {summary['runtime_ms_per_frame']:.2f} ms/frame, "
+        f"{summary['stored_floats']:,} stored floats"
+    )
+
+
 if __name__ == "__main__":
     main()
