@@ -3,22 +3,26 @@
 Stages so far: simulate a balloon capture (one camera, compliant deformation, occluding hands)
 and a toy capture (five cameras, free deformation, tags), validate both, and summarise them;
 then record the balloon as a ROS2 bag, as a rig would, and convert it back with its sync report;
-then split the toy by session and at random, to show what the leakage report sees.
+then split the toy by session and at random, to show what the leakage report sees; then fit the
+KNN and rest-shape baselines on each split and score them.
 Each stage's output is kept under the demo folder; a rerun resumes from the finished stages.
 """
 
 from __future__ import annotations
 
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from softprop_data.baselines import run_baseline
 from softprop_data.converters import convert
 from softprop_data.errors import SoftPropError
 from softprop_data.format.info import describe, summary_text
 from softprop_data.format.reader import attribute_text, open_hdf5
 from softprop_data.format.validate import validate
+from softprop_data.scoring.score import score_submission
 from softprop_data.simulate import SimulationConfig, simulate
 from softprop_data.splits import make_split, write_manifest
 
@@ -98,6 +102,26 @@ def _split_stage(folder: Path, dataset: Path, echo: Echo) -> None:
             echo(f"      {manifest.leakage.verdict}")
 
 
+def _baseline_stage(folder: Path, dataset: Path, echo: Echo) -> None:
+    """The paper's KNN and the rest shape on both splits: the random split flatters KNN."""
+    echo("[5] fit the knn and rest baselines on each split and score them on its test part")
+    for method in ("session", "random"):
+        split = folder / f"toy-split-{method}.json"
+        for name in ("knn", "rest"):
+            submission = folder / f"toy-{name}-{method}.h5"
+            scores = folder / f"toy-{name}-{method}-scores"
+            if scores.exists():
+                shutil.rmtree(scores)
+            run_baseline(name, dataset, split, submission)
+            results = score_submission(dataset, split, submission, scores).results
+            hausdorff = results["hausdorff_mm"]
+            line = f"    {method:<8} {name:<5} Hausdorff mean {hausdorff['mean']:6.2f} mm, "
+            line += f"median {hausdorff['median']:6.2f}, max {hausdorff['max']:6.2f}; "
+            line += f"relative error {results['relative_error']:.4f}; Chamfer {results['chamfer_mm']['mean']:.2f} mm; "
+            line += f"F@5mm {results['fscore@5mm']['mean']:.3f}"
+            echo(line)
+
+
 def run_demo(folder: Path, *, quick: bool, overwrite: bool, echo: Echo, progress: ProgressFactory) -> DemoResult:
     started = time.perf_counter()
     folder.mkdir(parents=True, exist_ok=True)
@@ -119,6 +143,7 @@ def run_demo(folder: Path, *, quick: bool, overwrite: bool, echo: Echo, progress
         echo("    " + summary_text(describe(path)).replace("\n", "\n    "))
     datasets["balloon-from-rosbag2"] = _convert_stage(folder, demo_configs(quick)["balloon"], echo, progress, overwrite)
     _split_stage(folder, datasets["toy"], echo)
+    _baseline_stage(folder, datasets["toy"], echo)
     seconds = time.perf_counter() - started
     echo(f"demo finished in {seconds:.1f} s; everything is under {folder}/")
     return DemoResult(folder, datasets, seconds)

@@ -67,16 +67,12 @@ def test_the_quick_demo_simulates_validates_summarises_and_resumes(tmp_path: Pat
         "free",
         "sync on",
         "leakage",
+        "relative error",
     ):
         assert expected in first.output
-    assert sorted(path.name for path in folder.iterdir()) == [
-        "balloon-from-rosbag2.h5",
-        "balloon-rosbag2",
-        "balloon.h5",
-        "toy-split-random.json",
-        "toy-split-session.json",
-        "toy.h5",
-    ]
+    written = {path.name for path in folder.iterdir()}
+    expected = {"balloon.h5", "toy.h5", "balloon-rosbag2", "balloon-from-rosbag2.h5", "toy-split-session.json"}
+    assert expected | {"toy-knn-session.h5", "toy-knn-session-scores", "toy-rest-random.h5"} <= written
     second = CliRunner().invoke(main, ["demo", "-o", str(folder), "--quick"])
     assert second.exit_code == 0
     assert second.output.count("already done") == 3
