@@ -45,6 +45,7 @@ __all__ = [
     "make_split",
     "manifest_sha256",
     "read_manifest",
+    "thumbnail_features",
     "write_manifest",
 ]
 
@@ -284,14 +285,24 @@ def _assign(dataset: SoftPropDataset, frames: _Frames, method: str, salt: str, o
 # -- leakage ---------------------------------------------------------------------------------
 
 
-def _thumbnails(dataset: SoftPropDataset, progress: Callable[[int], None] | None) -> npt.NDArray[np.float32]:
+def thumbnail_features(dataset: SoftPropDataset, index: int) -> npt.NDArray[np.float32]:
+    """Every camera's image of frame ``index`` at 14x14 (area averaging), flattened, in [0, 1].
+
+    The paper's KNN space: the leakage report and the KNN baseline both compare frames in it.
+    """
     import cv2
 
+    small = [
+        cv2.resize(image, (THUMBNAIL, THUMBNAIL), interpolation=cv2.INTER_AREA).reshape(-1)
+        for image in dataset.images(index).values()
+    ]
+    return np.concatenate(small).astype(np.float32) / 255.0
+
+
+def _thumbnails(dataset: SoftPropDataset, progress: Callable[[int], None] | None) -> npt.NDArray[np.float32]:
     rows = []
     for index in range(len(dataset)):
-        images = dataset.images(index)
-        small = [cv2.resize(image, (THUMBNAIL, THUMBNAIL), interpolation=cv2.INTER_AREA) for image in images.values()]
-        rows.append(np.concatenate([image.reshape(-1) for image in small]).astype(np.float32))
+        rows.append(thumbnail_features(dataset, index))
         if progress is not None:
             progress(1)
     return np.stack(rows)

@@ -16,21 +16,9 @@ import numpy as np
 import numpy.typing as npt
 
 from softprop_data.format.reader import SoftPropDataset
+from softprop_data.splits import thumbnail_features
 
-__all__ = ["THUMBNAIL", "KnnModel", "fit_knn", "thumbnail_features"]
-
-THUMBNAIL = 14
-
-
-def thumbnail_features(dataset: SoftPropDataset, index: int) -> npt.NDArray[np.float32]:
-    """Every camera's image of frame ``index`` at 14x14 (area), flattened, in [0, 1]."""
-    import cv2
-
-    small = [
-        cv2.resize(image, (THUMBNAIL, THUMBNAIL), interpolation=cv2.INTER_AREA).reshape(-1)
-        for image in dataset.images(index).values()
-    ]
-    return np.concatenate(small).astype(np.float32) / 255.0
+__all__ = ["KnnModel", "fit_knn", "thumbnail_features"]
 
 
 @dataclass(frozen=True)

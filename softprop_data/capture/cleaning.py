@@ -35,7 +35,7 @@ import numpy as np
 import numpy.typing as npt
 from pykdtree.kdtree import KDTree
 
-from softprop_data.capture.depth import depth_to_points
+from softprop_data.capture.depth import check_depth_size, depth_to_points
 from softprop_data.errors import ConversionError
 
 __all__ = [
@@ -229,14 +229,10 @@ class CleanedView:
 def _check_sizes(
     depth: npt.NDArray[Any], color_rgb: npt.NDArray[np.uint8] | None, width: int, height: int, where: str
 ) -> None:
-    if depth.ndim != 2 or depth.shape != (height, width):
-        raise ConversionError(
-            f"depth image of {where} has shape {depth.shape}, but its intrinsics are for {width}x{height} "
-            f"(height {height}, width {width}); give the camera info that belongs to this depth stream"
-        )
+    check_depth_size(depth, width, height, where)
     if color_rgb is not None and color_rgb.shape[:2] != depth.shape:
         raise ConversionError(
-            f"colour image of {where} is {color_rgb.shape[1]}x{color_rgb.shape[0]}, its depth {width}x{height}; "
+            f"{where}: the colour image is {color_rgb.shape[1]}x{color_rgb.shape[0]}, its depth {width}x{height}; "
             "use a colour stream registered to the depth (same size)"
         )
 

@@ -7,7 +7,9 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["BackProjection", "depth_to_points"]
+from softprop_data.errors import ConversionError
+
+__all__ = ["BackProjection", "check_depth_size", "depth_to_points"]
 
 
 class BackProjection(NamedTuple):
@@ -29,3 +31,13 @@ def depth_to_points(
     fx, fy, cx, cy = intrinsics[0, 0], intrinsics[1, 1], intrinsics[0, 2], intrinsics[1, 2]
     points = np.column_stack([(columns - cx) * z / fx, (rows - cy) * z / fy, z])
     return BackProjection(points, rows, columns)
+
+
+def check_depth_size(depth: npt.NDArray[Any], width: int, height: int, where: str) -> None:
+    """Refuse a depth image whose size is not the one its intrinsics describe."""
+    if depth.ndim != 2 or depth.shape != (height, width):
+        size = f"{depth.shape[1]}x{depth.shape[0]}" if depth.ndim == 2 else f"of shape {depth.shape}"
+        raise ConversionError(
+            f"{where}: the depth image is {size} but its intrinsics are for {width}x{height}; "
+            "give the camera info that belongs to this depth stream"
+        )

@@ -12,7 +12,7 @@ import dataclasses
 import hashlib
 import os
 import re
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from softprop_data.capture.cleaning import ChromaKey, CleaningOptions, HsvRange, clean_view
-from softprop_data.capture.depth import depth_to_points
+from softprop_data.capture.depth import check_depth_size, depth_to_points
 from softprop_data.capture.mapping import CaptureMapping, ProcessingMapping, SessionMapping, ViewMapping, read_mapping
 from softprop_data.capture.ply import read_ply
 from softprop_data.capture.records import (
@@ -153,6 +153,17 @@ def plan_conversion(
     return mapping, mapping_path.parent, plans
 
 
+def first_camera_infos(reader: SourceReader, topics: Collection[str]) -> dict[str, CameraInfo]:
+    """The first camera info on each topic, reading only as far as it takes to find them all."""
+    infos: dict[str, CameraInfo] = {}
+    for message in reader.messages(sorted(topics)):
+        if isinstance(message, CameraInfoMessage) and message.stream not in infos:
+            infos[message.stream] = message.info
+            if len(infos) == len(set(topics)):
+                break
+    return infos
+
+
 def _session_id(source: Path) -> str:
     """A session id from a recording's name: characters a session name may not hold become '_'."""
     name = re.sub(r"[^A-Za-z0-9_.-]", "_", source.stem or source.name).lstrip("_.-")[:64]
@@ -253,12 +264,7 @@ class _SessionConverter:
         wanted = {camera.camera_info for camera in self.mapping.cameras} | {
             view.camera_info for view in self.mapping.views
         }
-        infos: dict[str, CameraInfo] = {}
-        for message in self.reader.messages(sorted(wanted)):
-            if isinstance(message, CameraInfoMessage) and message.stream not in infos:
-                infos[message.stream] = message.info
-                if len(infos) == len(wanted):
-                    break
+        infos = first_camera_infos(self.reader, wanted)
         for owner, topic in [(f"camera {c.name}", c.camera_info) for c in self.mapping.cameras] + [
             (f"depth view {v.name}", v.camera_info) for v in self.mapping.views
         ]:
@@ -454,12 +460,7 @@ class _SessionConverter:
         colors = None
         if isinstance(message, DepthMessage):
             depth = np.asarray(message.depth)
-            if depth.shape[:2] != (record.resolution[1], record.resolution[0]):
-                raise ConversionError(
-                    f"{self.where}: view {view.name}, frame at {time_ns} ns: depth is "
-                    f"{depth.shape[1]}x{depth.shape[0]} but its intrinsics are for "
-                    f"{record.resolution[0]}x{record.resolution[1]}; fix the camera info"
-                )
+            check_depth_size(depth, *record.resolution, f"{self.where}: view {view.name}, frame at {time_ns} ns")
             projection = depth_to_points(depth, scale, np.asarray(record.intrinsics))
             points = projection.points
             if color_image is not None and color_image.shape[:2] == depth.shape[:2]:

@@ -17,12 +17,12 @@ import numpy as np
 import numpy.typing as npt
 
 from softprop_data.capture.cleaning import crop_mask
-from softprop_data.capture.depth import depth_to_points
+from softprop_data.capture.depth import check_depth_size, depth_to_points
 from softprop_data.capture.mapping import CaptureMapping, RegistrationMapping, ViewMapping, write_mapping
-from softprop_data.capture.records import CameraInfo, CameraInfoMessage, DepthMessage
+from softprop_data.capture.records import CameraInfo, DepthMessage
 from softprop_data.capture.registration import Registration, register_views
 from softprop_data.converters.base import ReaderOptions, SourceReader
-from softprop_data.converters.pipeline import ConvertOptions, open_session_reader, plan_conversion
+from softprop_data.converters.pipeline import ConvertOptions, first_camera_infos, open_session_reader, plan_conversion
 from softprop_data.errors import ConversionError
 
 __all__ = ["register_extrinsics"]
@@ -36,11 +36,7 @@ def _target_cloud(
         if not isinstance(message, DepthMessage):
             continue
         depth = np.asarray(message.depth)
-        if depth.shape[:2] != (info.height, info.width):
-            raise ConversionError(
-                f"{where}: view {view.name}: depth is {depth.shape[1]}x{depth.shape[0]} but its intrinsics are for "
-                f"{info.width}x{info.height}; fix the camera info"
-            )
+        check_depth_size(depth, info.width, info.height, f"{where}: view {view.name}")
         points = depth_to_points(depth, message.depth_scale_mm, np.asarray(info.intrinsics)).points
         if view.processing is not None and view.processing.range_mm is not None:
             points = points[crop_mask(points, range_mm=view.processing.range_mm)]
@@ -53,16 +49,13 @@ def _target_cloud(
 
 
 def _intrinsics(reader: SourceReader, mapping: CaptureMapping, where: str) -> dict[str, CameraInfo]:
-    wanted = {view.camera_info for view in mapping.views}
-    infos: dict[str, CameraInfo] = {}
-    for message in reader.messages(sorted(wanted)):
-        if isinstance(message, CameraInfoMessage) and message.stream not in infos:
-            infos[message.stream] = message.info
-            if len(infos) == len(wanted):
-                break
+    infos = first_camera_infos(reader, {view.camera_info for view in mapping.views})
     for view in mapping.views:
         if view.camera_info not in infos:
-            raise ConversionError(f"{where}: intrinsics missing for depth view {view.name} ({view.camera_info!r})")
+            raise ConversionError(
+                f"{where}: intrinsics missing for depth view {view.name}: no camera info message on "
+                f"{view.camera_info!r}; record the calibration or fix the mapping"
+            )
     return {view.name: infos[view.camera_info] for view in mapping.views}
 
 
