@@ -20,7 +20,7 @@ from softprop_data.format.reader import attribute_text, open_hdf5
 from softprop_data.format.schema import parse_version, supported_version
 from softprop_data.format.versions import version_text
 
-__all__ = ["Migration", "MigrationResult", "migrate", "migration_chain", "register_migration", "registered_migrations"]
+__all__ = ["Migration", "MigrationResult", "migrate", "migration_chain", "register_migration"]
 
 
 @dataclass(frozen=True)
@@ -50,10 +50,6 @@ def register_migration(step: Migration) -> None:
     if step.from_major in _CHAIN:
         raise MigrationError(f"a migration from major version {step.from_major} is registered already")
     _CHAIN[step.from_major] = step
-
-
-def registered_migrations() -> dict[int, Migration]:
-    return dict(_CHAIN)
 
 
 def unregister_migration(from_major: int) -> None:
