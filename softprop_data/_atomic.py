@@ -16,11 +16,12 @@ import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
-from softprop_data.errors import StorageError
+from softprop_data.errors import OutputExistsError, StorageError
 
 __all__ = [
     "atomic_destination",
     "is_storage_failure",
+    "refuse_existing",
     "remove_stale_siblings",
     "storage_errno",
     "storage_error",
@@ -33,6 +34,12 @@ _STORAGE_REASONS = {
     errno.EDQUOT: "the disk quota is exceeded",
 }
 _HDF5_ERRNO = re.compile(r"errno = (\d+)")
+
+
+def refuse_existing(destination: Path, overwrite: bool) -> None:
+    """Raise ``OutputExistsError`` when ``destination`` exists and ``overwrite`` was not asked for."""
+    if not overwrite and (destination.exists() or destination.is_symlink()):
+        raise OutputExistsError(f"{destination} already exists; pass --overwrite to replace it")
 
 
 def temporary_sibling(destination: Path) -> Path:

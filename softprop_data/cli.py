@@ -17,12 +17,13 @@ from softprop_data import commands
 from softprop_data.commands.common import print_json as _print_json
 from softprop_data.commands.common import progress as _progress
 from softprop_data.commands.scheduling import scheduler_option
-from softprop_data.errors import SoftPropError
+from softprop_data.errors import OutputExistsError, SoftPropError
 from softprop_data.simulate.presets import PRESETS as SIMULATION_PRESETS
 from softprop_data.simulate.run import FORMATS as SIMULATION_FORMATS
 from softprop_data.simulate.simulator import DEFAULT_IMAGE_SIZE, MIN_DEPTH_SIZE, MIN_IMAGE_SIZE, SimulationConfig
 
 EXIT_BAD_DATA = 1
+EXIT_BAD_USAGE = 2
 
 
 class _Group(click.Group):
@@ -31,6 +32,9 @@ class _Group(click.Group):
     def invoke(self, ctx: click.Context) -> Any:
         try:
             return super().invoke(ctx)
+        except OutputExistsError as error:
+            click.echo(f"error: {error}", err=True)
+            sys.exit(EXIT_BAD_USAGE)
         except SoftPropError as error:
             click.echo(f"error: {error}", err=True)
             sys.exit(EXIT_BAD_DATA)
@@ -411,9 +415,9 @@ def convert(
 ) -> None:
     """Convert recordings (ROS bags, LCM logs, raw or legacy DeepSoRo folders, or an export folder) to a dataset."""
     from softprop_data.converters import ConvertOptions, inspect_source
-    from softprop_data.converters.inspect import inspect_export, starter_mapping_text
+    from softprop_data.converters.distributed import convert_sources
+    from softprop_data.converters.inspection import inspect_export, starter_mapping_text
     from softprop_data.converters.raw import RawPattern
-    from softprop_data.scale.convert import convert_sources
 
     if inspect:
         if len(sources) != 1:

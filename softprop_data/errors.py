@@ -11,7 +11,9 @@ __all__ = [
     "DatasetError",
     "IncompleteDatasetError",
     "MigrationError",
+    "OutputExistsError",
     "RecordError",
+    "SchedulerError",
     "SchemaError",
     "SoftPropError",
     "StorageError",
@@ -56,3 +58,11 @@ class StorageError(SoftPropError):
 
     The destination is left as it was and the temporary file is removed.
     """
+
+
+class OutputExistsError(SoftPropError):
+    """An output path already exists and the caller did not ask to replace it (bad usage: the CLI exits 2)."""
+
+
+class SchedulerError(SoftPropError):
+    """A scheduler that cannot be parsed or reached, or a worker that died under a task."""

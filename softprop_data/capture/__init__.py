@@ -1,31 +1,4 @@
-"""Capture-side records: the timestamped messages every source yields, before synchronisation."""
+"""Capture geometry: depth to cloud, cleaning, body frames from tags, registration, the mapping file.
 
-from __future__ import annotations
-
-from softprop_data.capture.records import (
-    CameraInfo,
-    CameraInfoMessage,
-    CaptureHeader,
-    CloudMessage,
-    DepthMessage,
-    EncodedImage,
-    ImageMessage,
-    Message,
-    PoseMessage,
-    StreamKind,
-    StreamSpec,
-)
-
-__all__ = [
-    "CameraInfo",
-    "CameraInfoMessage",
-    "CaptureHeader",
-    "CloudMessage",
-    "DepthMessage",
-    "EncodedImage",
-    "ImageMessage",
-    "Message",
-    "PoseMessage",
-    "StreamKind",
-    "StreamSpec",
-]
+The messages a source yields are in :mod:`softprop_data.records.messages`.
+"""

@@ -25,8 +25,8 @@ import numpy as np
 import numpy.typing as npt
 import tomli_w
 
-from softprop_data.capture.records import StreamKind
 from softprop_data.errors import SchemaError, VersionError
+from softprop_data.records.messages import StreamKind
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from softprop_data.capture.records import PoseMessage
 from softprop_data.errors import ConversionError
+from softprop_data.records.messages import PoseMessage
 
 __all__ = ["TransformTree", "invert_rigid", "matrix_from_quaternion"]
 

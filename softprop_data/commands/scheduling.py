@@ -1,4 +1,4 @@
-"""The ``--scheduler`` option that ``convert`` and ``score`` share: checked here, run by ``softprop_data.scale``."""
+"""The ``--scheduler`` option that ``convert`` and ``score`` share: checked here, run by ``softprop_data.scheduler``."""
 
 from __future__ import annotations
 
@@ -18,11 +18,11 @@ SCHEDULER_HELP = (
 
 
 def _check(ctx: click.Context, param: click.Parameter, value: str) -> str:
-    from softprop_data.scale import ScaleError, parse_scheduler
+    from softprop_data.scheduler import SchedulerError, parse_scheduler
 
     try:
         return str(parse_scheduler(value))
-    except ScaleError as error:
+    except SchedulerError as error:
         raise click.BadParameter(str(error), ctx, param) from None
 
 

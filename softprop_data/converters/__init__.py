@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from softprop_data.converters.base import BadMessage, ReaderOptions, SourceReader, TopicInfo
-from softprop_data.converters.inspect import SourceInspection, inspect_source
+from softprop_data.converters.inspection import SourceInspection, inspect_source
 from softprop_data.converters.pipeline import ConversionResult, ConvertOptions, convert
 from softprop_data.errors import ConversionError
 

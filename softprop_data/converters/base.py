@@ -1,7 +1,7 @@
 """What every source reader provides: its topics (or channels, or stream folders) and its messages.
 
 A reader knows its recording format and nothing of HDF5. It turns each message into a
-``softprop_data.capture.records`` record whose ``stream`` is the topic it came from, with lengths
+``softprop_data.records.messages`` record whose ``stream`` is the topic it came from, with lengths
 converted to millimetres. The conversion pipeline (``softprop_data.converters.pipeline``) maps
 topics to cameras and views with the mapping file, synchronises, and writes.
 """
@@ -16,7 +16,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Literal
 
-from softprop_data.capture.records import Message
+from softprop_data.records.messages import Message
 
 __all__ = ["BadMessage", "OnError", "ReaderOptions", "SourceReader", "TopicInfo", "sha256_of_paths"]
 

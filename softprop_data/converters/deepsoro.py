@@ -34,7 +34,10 @@ from softprop_data.capture.mapping import (
     ViewMapping,
     default_sync,
 )
-from softprop_data.capture.records import (
+from softprop_data.converters.base import BadMessage, ReaderOptions, SourceReader, TopicInfo, sha256_of_paths
+from softprop_data.converters.raw import read_pcd
+from softprop_data.errors import ConversionError
+from softprop_data.records.messages import (
     CameraInfo,
     CameraInfoMessage,
     CloudMessage,
@@ -43,9 +46,6 @@ from softprop_data.capture.records import (
     PoseMessage,
     StreamKind,
 )
-from softprop_data.converters.base import BadMessage, ReaderOptions, SourceReader, TopicInfo, sha256_of_paths
-from softprop_data.converters.raw import read_pcd
-from softprop_data.errors import ConversionError
 
 __all__ = ["DEFAULT_PERIOD_S", "DeepSoRoReader", "default_mapping"]
 

@@ -26,7 +26,10 @@ from typing import Any, Literal
 import lcm
 import numpy as np
 
-from softprop_data.capture.records import (
+from softprop_data.converters.base import BadMessage, ReaderOptions, SourceReader, TopicInfo
+from softprop_data.errors import ConversionError
+from softprop_data.lcmtypes.softprop import camera_info_t, cloud_t, depth_t, image_t, pose_t
+from softprop_data.records.messages import (
     CameraInfo,
     CameraInfoMessage,
     CloudMessage,
@@ -36,9 +39,6 @@ from softprop_data.capture.records import (
     Message,
     PoseMessage,
 )
-from softprop_data.converters.base import BadMessage, ReaderOptions, SourceReader, TopicInfo
-from softprop_data.errors import ConversionError
-from softprop_data.lcmtypes.softprop import camera_info_t, cloud_t, depth_t, image_t, pose_t
 
 __all__ = ["LcmEvent", "LcmLogReader", "find_lcm_gen", "load_lcm_types"]
 

@@ -24,16 +24,6 @@ from softprop_data.capture.cleaning import ChromaKey, CleaningOptions, HsvRange,
 from softprop_data.capture.depth import check_depth_size, depth_to_points
 from softprop_data.capture.mapping import CaptureMapping, ProcessingMapping, SessionMapping, ViewMapping, read_mapping
 from softprop_data.capture.ply import read_ply
-from softprop_data.capture.records import (
-    CameraInfo,
-    CameraInfoMessage,
-    CloudMessage,
-    DepthMessage,
-    EncodedImage,
-    ImageMessage,
-    Message,
-    PoseMessage,
-)
 from softprop_data.capture.registration import normalization_for
 from softprop_data.capture.transforms import invert_rigid
 from softprop_data.converters.base import BadMessage, OnError, ReaderOptions, SourceReader, sha256_of_paths
@@ -41,7 +31,8 @@ from softprop_data.converters.raw import RawPattern
 from softprop_data.converters.sync import Synchroniser, SyncReport
 from softprop_data.errors import ConversionError, RecordError
 from softprop_data.format.imagecodec import decode_image
-from softprop_data.format.records import (
+from softprop_data.format.writer import DatasetWriter, SessionWriter
+from softprop_data.records.dataset import (
     NAME_PATTERN,
     Body,
     BodyPose,
@@ -54,7 +45,16 @@ from softprop_data.format.records import (
     SourceInfo,
     ViewCloud,
 )
-from softprop_data.format.writer import DatasetWriter, SessionWriter
+from softprop_data.records.messages import (
+    CameraInfo,
+    CameraInfoMessage,
+    CloudMessage,
+    DepthMessage,
+    EncodedImage,
+    ImageMessage,
+    Message,
+    PoseMessage,
+)
 
 __all__ = ["ConversionResult", "ConvertOptions", "SessionPlan", "convert", "plan_conversion"]
 

@@ -25,7 +25,10 @@ import numpy.typing as npt
 
 from softprop_data._open3d import open3d
 from softprop_data.capture.ply import read_ply
-from softprop_data.capture.records import (
+from softprop_data.converters.base import BadMessage, ReaderOptions, SourceReader, TopicInfo
+from softprop_data.errors import ConversionError, SoftPropError
+from softprop_data.format.imagecodec import MAX_PIXELS, declared_size
+from softprop_data.records.messages import (
     CameraInfo,
     CameraInfoMessage,
     CloudMessage,
@@ -36,9 +39,6 @@ from softprop_data.capture.records import (
     PoseMessage,
     StreamKind,
 )
-from softprop_data.converters.base import BadMessage, ReaderOptions, SourceReader, TopicInfo
-from softprop_data.errors import ConversionError, SoftPropError
-from softprop_data.format.imagecodec import MAX_PIXELS, declared_size
 
 __all__ = ["PatternStream", "RawCaptureReader", "RawPattern", "read_pcd"]
 

@@ -19,11 +19,11 @@ import numpy.typing as npt
 from softprop_data.capture.cleaning import crop_mask
 from softprop_data.capture.depth import check_depth_size, depth_to_points
 from softprop_data.capture.mapping import CaptureMapping, RegistrationMapping, ViewMapping, write_mapping
-from softprop_data.capture.records import CameraInfo, DepthMessage
 from softprop_data.capture.registration import Registration, register_views
 from softprop_data.converters.base import ReaderOptions, SourceReader
 from softprop_data.converters.pipeline import ConvertOptions, first_camera_infos, open_session_reader, plan_conversion
 from softprop_data.errors import ConversionError
+from softprop_data.records.messages import CameraInfo, DepthMessage
 
 __all__ = ["register_extrinsics"]
 

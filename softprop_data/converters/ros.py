@@ -37,7 +37,11 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from softprop_data.capture.records import (
+from softprop_data.capture.transforms import matrix_from_quaternion
+from softprop_data.converters.base import BadMessage, ReaderOptions, SourceReader, TopicInfo
+from softprop_data.errors import ConversionError
+from softprop_data.format.imagecodec import MAX_PIXELS, declared_size
+from softprop_data.records.messages import (
     CameraInfo,
     CameraInfoMessage,
     CloudMessage,
@@ -47,10 +51,6 @@ from softprop_data.capture.records import (
     Message,
     PoseMessage,
 )
-from softprop_data.capture.transforms import matrix_from_quaternion
-from softprop_data.converters.base import BadMessage, ReaderOptions, SourceReader, TopicInfo
-from softprop_data.errors import ConversionError
-from softprop_data.format.imagecodec import MAX_PIXELS, declared_size
 
 __all__ = ["RosbagReader"]
 

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from softprop_data.capture.records import Message
+from softprop_data.records.messages import Message
 
 __all__ = ["StreamSyncReport", "SyncReport", "SyncedFrame", "Synchroniser"]
 

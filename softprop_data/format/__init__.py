@@ -5,7 +5,10 @@ from __future__ import annotations
 from softprop_data.format.info import DatasetSummary, describe
 from softprop_data.format.migrate import Migration, migrate, register_migration
 from softprop_data.format.reader import FrameRef, SoftPropDataset, open_dataset
-from softprop_data.format.records import (
+from softprop_data.format.schema import load_schema, supported_version
+from softprop_data.format.validate import Problem, validate
+from softprop_data.format.writer import DatasetWriter, SessionWriter
+from softprop_data.records.dataset import (
     Body,
     BodyPose,
     EncodedImage,
@@ -19,9 +22,6 @@ from softprop_data.format.records import (
     ViewCloud,
     frame_uid,
 )
-from softprop_data.format.schema import load_schema, supported_version
-from softprop_data.format.validate import Problem, validate
-from softprop_data.format.writer import DatasetWriter, SessionWriter
 
 __all__ = [
     "Body",

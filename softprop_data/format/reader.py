@@ -25,7 +25,9 @@ import numpy.typing as npt
 from softprop_data.errors import DatasetError, IncompleteDatasetError, SchemaError
 from softprop_data.format.fingerprint import StoredImage
 from softprop_data.format.imagecodec import decode_image
-from softprop_data.format.records import (
+from softprop_data.format.safety import check_rows, read_whole, refuse_unsafe
+from softprop_data.format.versions import check_readable_version
+from softprop_data.records.dataset import (
     Body,
     BodyPose,
     ExternalView,
@@ -36,8 +38,6 @@ from softprop_data.format.records import (
     SessionInfo,
     ViewCloud,
 )
-from softprop_data.format.safety import check_rows, read_whole, refuse_unsafe
-from softprop_data.format.versions import check_readable_version
 
 __all__ = ["FrameRef", "SoftPropDataset", "open_dataset", "open_hdf5"]
 

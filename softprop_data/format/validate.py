@@ -24,10 +24,10 @@ from softprop_data.format.checks import rigid_problem
 from softprop_data.format.fingerprint import fingerprint_of_file
 from softprop_data.format.imagecodec import decode_image
 from softprop_data.format.reader import attribute_list, attribute_text, open_hdf5
-from softprop_data.format.records import NAME_PATTERN, frame_uid
 from softprop_data.format.safety import MAX_READ_BYTES, check_rows, read_whole
 from softprop_data.format.schema import AttributeSpec, FormatSchema, NodeSpec, load_schema
 from softprop_data.format.versions import check_readable_version
+from softprop_data.records.dataset import NAME_PATTERN, frame_uid
 
 __all__ = ["Problem", "check_schema_document", "require_valid", "validate"]
 

@@ -26,7 +26,8 @@ from softprop_data.format.checks import rigid_problem
 from softprop_data.format.fingerprint import FingerprintHasher, StoredImage
 from softprop_data.format.guarded_file import GuardedFile
 from softprop_data.format.imagecodec import decode_image, encode_image
-from softprop_data.format.records import (
+from softprop_data.format.schema import load_schema
+from softprop_data.records.dataset import (
     NAME_PATTERN,
     Body,
     BodyPose,
@@ -41,7 +42,6 @@ from softprop_data.format.records import (
     ViewCloud,
     frame_uid,
 )
-from softprop_data.format.schema import load_schema
 
 __all__ = ["HDF5_LIBVER", "DatasetWriter", "SessionWriter"]
 

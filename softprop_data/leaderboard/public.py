@@ -19,9 +19,9 @@ import h5py
 
 from softprop_data._atomic import atomic_destination
 from softprop_data.format.reader import SoftPropDataset, open_dataset
-from softprop_data.format.records import EncodedImage, Frame, Image, SourceInfo, ViewCloud
 from softprop_data.format.writer import DatasetWriter
 from softprop_data.leaderboard.errors import LeaderboardError
+from softprop_data.records.dataset import EncodedImage, Frame, Image, SourceInfo, ViewCloud
 from softprop_data.scoring.labels import LabelsHeader, write_labels
 from softprop_data.splits import PUBLIC_OF_ATTRIBUTE, check_manifest, manifest_sha256, read_manifest
 

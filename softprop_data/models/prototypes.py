@@ -14,7 +14,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from softprop_data.format.records import Body, Normalization
+from softprop_data.records.dataset import Body, Normalization
 
 __all__ = ["PROTOTYPES", "PrototypeName", "make_prototype"]
 

@@ -108,7 +108,7 @@ def prototype_points(kind: str, count: int, body_source: dict[str, torch.Tensor]
         return torch.from_numpy(make_prototype(kind, count))
     if not body_source:
         raise ModelError("this run uses the body prototype but its checkpoint carries no body; retrain it")
-    from softprop_data.format.records import Body, Normalization
+    from softprop_data.records.dataset import Body, Normalization
 
     body = Body(
         "prototype",

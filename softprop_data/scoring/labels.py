@@ -26,8 +26,8 @@ import numpy.typing as npt
 
 from softprop_data.errors import SoftPropError
 from softprop_data.format.reader import SoftPropDataset, attribute_text, open_dataset, open_hdf5
-from softprop_data.format.records import ExternalView, ViewCloud
 from softprop_data.format.writer import HDF5_LIBVER
+from softprop_data.records.dataset import ExternalView, ViewCloud
 from softprop_data.splits import PUBLIC_OF_ATTRIBUTE
 
 __all__ = ["LabelledDataset", "Labels", "LabelsError", "LabelsHeader", "open_scored_dataset", "write_labels"]

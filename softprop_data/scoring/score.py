@@ -31,7 +31,7 @@ from softprop_data.metrics import (
     relative_error,
     score_frames_parallel,
 )
-from softprop_data.scale.scheduler import Scheduler, parse_scheduler
+from softprop_data.scheduler import Scheduler, parse_scheduler
 from softprop_data.scoring.labels import open_scored_dataset
 from softprop_data.scoring.submission import ALL_VIEWS, SubmissionError, SubmissionReader, open_submission
 from softprop_data.splits import check_manifest, manifest_sha256, read_manifest
@@ -212,7 +212,7 @@ def score_submission(
         if chosen.kind == "local":
             rows = list(_rows(_jobs(dataset, submission, sorted(expected)), taus_mm, workers, progress))
         else:
-            from softprop_data.scale.score import score_rows
+            from softprop_data.scoring.distributed import score_rows
 
             order = sorted(expected)
             rows = score_rows(dataset_path, submission_file, labels, order, taus_mm, chosen, workers, progress)

@@ -13,8 +13,8 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from softprop_data.capture.records import CaptureHeader, Message
-from softprop_data.format.records import ExternalView, InternalCamera, Normalization, SessionInfo
+from softprop_data.records.dataset import ExternalView, InternalCamera, Normalization, SessionInfo
+from softprop_data.records.messages import CaptureHeader, Message
 
 __all__ = ["RigDescription", "SessionRecording", "TagLayout"]
 

@@ -23,18 +23,8 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from softprop_data.capture.records import (
-    CameraInfo,
-    CameraInfoMessage,
-    CaptureHeader,
-    DepthMessage,
-    ImageMessage,
-    Message,
-    PoseMessage,
-    StreamSpec,
-)
 from softprop_data.errors import SoftPropError
-from softprop_data.format.records import (
+from softprop_data.records.dataset import (
     Body,
     BodyPose,
     ExternalView,
@@ -45,6 +35,16 @@ from softprop_data.format.records import (
     SessionInfo,
     SourceInfo,
     ViewCloud,
+)
+from softprop_data.records.messages import (
+    CameraInfo,
+    CameraInfoMessage,
+    CaptureHeader,
+    DepthMessage,
+    ImageMessage,
+    Message,
+    PoseMessage,
+    StreamSpec,
 )
 from softprop_data.simulate.bodies import BODIES, SoftBody, make_body
 from softprop_data.simulate.geometry import intrinsics_from_fov

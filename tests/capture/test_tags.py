@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 import pytest
 
-from softprop_data.capture.records import ImageMessage
 from softprop_data.capture.tags import TagDetection, detect_tags, estimate_body_pose
 from softprop_data.errors import ConversionError
+from softprop_data.records.messages import ImageMessage
 from softprop_data.simulate.simulator import Simulation, SimulationConfig
 
 PHOTOS = Path(__file__).resolve().parents[3] / "shared" / "external" / "apriltag"  # ../shared from the repo root

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from builders import rigid
 
-from softprop_data.capture.records import PoseMessage
 from softprop_data.capture.transforms import TransformTree, matrix_from_quaternion
 from softprop_data.errors import ConversionError
+from softprop_data.records.messages import PoseMessage
 
 T_WORLD_RIG = rigid(0.4, (100.0, -20.0, 600.0))
 T_RIG_CAM0 = rigid(-1.1, (5.0, 7.5, -3.0))

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from softprop_data._open3d import open3d
-from softprop_data.capture.records import CameraInfo, CameraInfoMessage, CloudMessage, ImageMessage, PoseMessage
 from softprop_data.converters.base import BadMessage, ReaderOptions
 from softprop_data.converters.deepsoro import DeepSoRoReader, default_mapping
 from softprop_data.errors import ConversionError
+from softprop_data.records.messages import CameraInfo, CameraInfoMessage, CloudMessage, ImageMessage, PoseMessage
 
 FRAMES = 12  # 0..11, so that string order (10, 11 before 2) would show
 HEIGHT, WIDTH = 4, 6

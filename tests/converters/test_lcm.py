@@ -10,7 +10,11 @@ import numpy as np
 import pytest
 from simulate.export_builders import SHA, by_stream, decode_png, rig, sessions
 
-from softprop_data.capture.records import (
+from softprop_data.converters.base import BadMessage, ReaderOptions
+from softprop_data.converters.lcm import LcmLogReader, find_lcm_gen
+from softprop_data.errors import ConversionError
+from softprop_data.lcmtypes.softprop import cloud_t, image_t, pose_t
+from softprop_data.records.messages import (
     CameraInfoMessage,
     CloudMessage,
     DepthMessage,
@@ -19,10 +23,6 @@ from softprop_data.capture.records import (
     Message,
     PoseMessage,
 )
-from softprop_data.converters.base import BadMessage, ReaderOptions
-from softprop_data.converters.lcm import LcmLogReader, find_lcm_gen
-from softprop_data.errors import ConversionError
-from softprop_data.lcmtypes.softprop import cloud_t, image_t, pose_t
 from softprop_data.simulate.export import export_recording
 from softprop_data.simulate.export._lcm import lcm_channel
 from softprop_data.simulate.run import simulate

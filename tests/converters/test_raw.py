@@ -12,7 +12,10 @@ import pytest
 from simulate.export_builders import SHA, by_stream, decode_png, rig, sessions
 
 from softprop_data._open3d import open3d
-from softprop_data.capture.records import (
+from softprop_data.converters.base import BadMessage, ReaderOptions
+from softprop_data.converters.raw import PatternStream, RawCaptureReader, RawPattern
+from softprop_data.errors import ConversionError
+from softprop_data.records.messages import (
     CameraInfoMessage,
     CloudMessage,
     DepthMessage,
@@ -21,9 +24,6 @@ from softprop_data.capture.records import (
     Message,
     PoseMessage,
 )
-from softprop_data.converters.base import BadMessage, ReaderOptions
-from softprop_data.converters.raw import PatternStream, RawCaptureReader, RawPattern
-from softprop_data.errors import ConversionError
 from softprop_data.simulate.export import export_recording
 from softprop_data.simulate.run import simulate
 from softprop_data.simulate.simulator import Simulation, SimulationConfig

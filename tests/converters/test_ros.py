@@ -19,7 +19,10 @@ from rosbags.rosbag2 import Writer as Rosbag2Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from softprop_data.capture.mapping import read_mapping
-from softprop_data.capture.records import (
+from softprop_data.converters.base import BadMessage, ReaderOptions
+from softprop_data.converters.ros import RosbagReader
+from softprop_data.errors import ConversionError
+from softprop_data.records.messages import (
     CameraInfoMessage,
     CloudMessage,
     DepthMessage,
@@ -28,9 +31,6 @@ from softprop_data.capture.records import (
     Message,
     PoseMessage,
 )
-from softprop_data.converters.base import BadMessage, ReaderOptions
-from softprop_data.converters.ros import RosbagReader
-from softprop_data.errors import ConversionError
 from softprop_data.simulate.run import simulate
 from softprop_data.simulate.simulator import Simulation, SimulationConfig
 

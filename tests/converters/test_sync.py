@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from softprop_data.capture.records import ImageMessage, Message
 from softprop_data.converters.sync import Synchroniser
+from softprop_data.records.messages import ImageMessage, Message
 
 MS = 1_000_000
 PIXEL = np.zeros((1, 1, 3), np.uint8)

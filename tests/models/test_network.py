@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from softprop_data.format.records import Body, Normalization
 from softprop_data.models.decoders import FoldingNetDecoder, ImprovedFoldingDecoder
 from softprop_data.models.encoder import ResNet18Encoder
 from softprop_data.models.loss import chamfer_distance, multiview_chamfer
 from softprop_data.models.network import ModelConfig, ShapeNetwork, count_parameters
 from softprop_data.models.prototypes import make_prototype
+from softprop_data.records.dataset import Body, Normalization
 
 TORCHVISION_KEYS = ("conv1.weight", "bn1.running_mean", "layer1.0.conv1.weight", "layer2.0.downsample.0.weight")
 

@@ -14,7 +14,8 @@ import cv2
 import numpy as np
 from builders import intrinsics, rigid
 
-from softprop_data.capture.records import (
+from softprop_data.records.dataset import ExternalView, InternalCamera, Normalization, Registration, SessionInfo
+from softprop_data.records.messages import (
     CameraInfo,
     CameraInfoMessage,
     CaptureHeader,
@@ -26,7 +27,6 @@ from softprop_data.capture.records import (
     PoseMessage,
     StreamSpec,
 )
-from softprop_data.format.records import ExternalView, InternalCamera, Normalization, Registration, SessionInfo
 from softprop_data.simulate.recording import RigDescription, SessionRecording, TagLayout
 
 CAMERA_SIZE = (8, 6)  # width, height

@@ -14,8 +14,8 @@ from simulate.export_builders import SHA, STREAMS, T_WORLD_KINECT, by_stream, ri
 
 from softprop_data.capture.mapping import read_mapping
 from softprop_data.capture.ply import read_ply
-from softprop_data.capture.records import DepthMessage, ImageMessage, Message
 from softprop_data.errors import ConversionError, SoftPropError
+from softprop_data.records.messages import DepthMessage, ImageMessage, Message
 from softprop_data.simulate.export import export_recording
 from softprop_data.simulate.recording import SessionRecording
 

@@ -13,7 +13,7 @@ from simulate.export_builders import SHA, STREAMS, by_stream, rig, sessions
 
 from softprop_data.capture.mapping import read_mapping
 from softprop_data.capture.ply import read_ply
-from softprop_data.capture.records import EncodedImage
+from softprop_data.records.messages import EncodedImage
 from softprop_data.simulate.export import export_recording
 
 

@@ -15,7 +15,7 @@ from rosbags.typesys import Stores, get_typestore
 from simulate.export_builders import SHA, by_stream, decode_png, matrix_from, rig, sessions
 
 from softprop_data.capture.mapping import read_mapping
-from softprop_data.capture.records import EncodedImage
+from softprop_data.records.messages import EncodedImage
 from softprop_data.simulate.export import export_recording
 
 FORMATS = ("rosbag1", "rosbag2", "mcap")

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from softprop_data.capture.records import ImageMessage
 from softprop_data.format import open_dataset, validate
+from softprop_data.records.messages import ImageMessage
 from softprop_data.simulate import Simulation, SimulationConfig, SimulationError, simulate
 
 

@@ -38,9 +38,9 @@ from softprop_data.capture.mapping import (
     write_mapping,
 )
 from softprop_data.capture.ply import write_ply
-from softprop_data.capture.records import StreamKind, StreamSpec
 from softprop_data.errors import ConversionError
-from softprop_data.format.records import NAME_PATTERN
+from softprop_data.records.dataset import NAME_PATTERN
+from softprop_data.records.messages import StreamKind, StreamSpec
 from softprop_data.simulate.export._common import SessionExporter, StreamRecord, export_session
 from softprop_data.simulate.export._lcm import LcmExporter
 from softprop_data.simulate.export._raw import RawExporter

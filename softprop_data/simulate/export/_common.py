@@ -10,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from softprop_data.capture.records import (
+from softprop_data.errors import ConversionError
+from softprop_data.records.dataset import ExternalView
+from softprop_data.records.messages import (
     CameraInfoMessage,
     CloudMessage,
     DepthMessage,
@@ -21,8 +23,6 @@ from softprop_data.capture.records import (
     StreamKind,
     StreamSpec,
 )
-from softprop_data.errors import ConversionError
-from softprop_data.format.records import ExternalView
 from softprop_data.simulate.recording import RigDescription, SessionRecording
 
 __all__ = ["SessionExporter", "StreamRecord", "export_session", "is_static_pose"]

@@ -13,7 +13,9 @@ from pathlib import Path
 import lcm
 import numpy as np
 
-from softprop_data.capture.records import (
+from softprop_data.errors import ConversionError
+from softprop_data.lcmtypes.softprop import camera_info_t, cloud_t, depth_t, image_t, pose_t
+from softprop_data.records.messages import (
     CameraInfoMessage,
     CloudMessage,
     DepthMessage,
@@ -23,8 +25,6 @@ from softprop_data.capture.records import (
     PoseMessage,
     StreamSpec,
 )
-from softprop_data.errors import ConversionError
-from softprop_data.lcmtypes.softprop import camera_info_t, cloud_t, depth_t, image_t, pose_t
 from softprop_data.simulate.export._common import SessionExporter
 from softprop_data.simulate.recording import RigDescription, SessionRecording
 

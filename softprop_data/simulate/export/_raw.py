@@ -23,7 +23,8 @@ import cv2
 import numpy as np
 
 from softprop_data.capture.ply import write_ply
-from softprop_data.capture.records import (
+from softprop_data.errors import ConversionError
+from softprop_data.records.messages import (
     CameraInfoMessage,
     CloudMessage,
     DepthMessage,
@@ -34,7 +35,6 @@ from softprop_data.capture.records import (
     StreamKind,
     StreamSpec,
 )
-from softprop_data.errors import ConversionError
 from softprop_data.simulate.export._common import SessionExporter
 from softprop_data.simulate.recording import RigDescription, SessionRecording
 

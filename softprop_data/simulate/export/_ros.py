@@ -22,7 +22,8 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Rosbag2Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from softprop_data.capture.records import (
+from softprop_data.errors import ConversionError
+from softprop_data.records.messages import (
     CameraInfoMessage,
     CloudMessage,
     DepthMessage,
@@ -32,7 +33,6 @@ from softprop_data.capture.records import (
     PoseMessage,
     StreamSpec,
 )
-from softprop_data.errors import ConversionError
 from softprop_data.simulate.export._common import SessionExporter, is_static_pose
 from softprop_data.simulate.recording import RigDescription, SessionRecording
 

@@ -14,7 +14,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from softprop_data.capture.records import EncodedImage
+from softprop_data.records.messages import EncodedImage
 
 __all__ = [
     "NAME_PATTERN",

@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from softprop_data.scale.scheduler import Scheduler, dask_client, run_tasks
+from softprop_data.scheduler import Scheduler, dask_client, run_tasks
 
 __all__ = ["MAX_FRAMES_PER_TASK", "score_chunk", "score_rows"]
 

@@ -14,12 +14,12 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
-from softprop_data.scale.errors import ScaleError
+from softprop_data.errors import SchedulerError
 
 if TYPE_CHECKING:
     from distributed import Client
 
-__all__ = ["CONNECT_TIMEOUT_S", "Scheduler", "dask_client", "parse_scheduler", "run_tasks"]
+__all__ = ["CONNECT_TIMEOUT_S", "Scheduler", "SchedulerError", "dask_client", "parse_scheduler", "run_tasks"]
 
 CONNECT_TIMEOUT_S = 10.0
 _PREFIX = "dask://"
@@ -40,7 +40,7 @@ class Scheduler:
 
 
 def parse_scheduler(text: str | Scheduler) -> Scheduler:
-    """``local``, ``dask`` or ``dask://HOST:PORT`` as a :class:`Scheduler`; anything else is a ``ScaleError``."""
+    """``local``, ``dask`` or ``dask://HOST:PORT`` as a :class:`Scheduler`; anything else is a ``SchedulerError``."""
     if isinstance(text, Scheduler):
         return text
     value = text.strip()
@@ -50,7 +50,7 @@ def parse_scheduler(text: str | Scheduler) -> Scheduler:
         host, _, port = value.removeprefix(_PREFIX).rpartition(":")
         if host and "/" not in host and port.isdigit() and 0 < int(port) < 65536:
             return Scheduler("dask", f"tcp://{host}:{int(port)}")
-    raise ScaleError(
+    raise SchedulerError(
         f"scheduler {text!r} is not one softprop-data knows; use local, dask (a local cluster for this run) "
         "or dask://HOST:PORT (a running Dask scheduler, e.g. dask://10.0.0.5:8786)"
     )
@@ -62,7 +62,7 @@ def dask_client(scheduler: Scheduler, workers: int, timeout_s: float = CONNECT_T
     from distributed import Client, LocalCluster
 
     if scheduler.kind != "dask":
-        raise ScaleError(f"scheduler {scheduler} runs in this process; there is no Dask cluster to connect to")
+        raise SchedulerError(f"scheduler {scheduler} runs in this process; there is no Dask cluster to connect to")
     if scheduler.address is None:
         with (
             LocalCluster(
@@ -81,13 +81,13 @@ def dask_client(scheduler: Scheduler, workers: int, timeout_s: float = CONNECT_T
     try:
         client = Client(scheduler.address, timeout=timeout_s)
     except (OSError, TimeoutError) as error:
-        raise ScaleError(
+        raise SchedulerError(
             f"{scheduler}: no Dask scheduler answered within {timeout_s:g} s ({error}); start one "
             "(`dask scheduler`, then `dask worker ADDRESS` on each machine) or use --scheduler dask"
         ) from error
     with client:
         if not client.nthreads():
-            raise ScaleError(
+            raise SchedulerError(
                 f"{scheduler}: the Dask cluster has no worker, so nothing would run; start workers "
                 f"(`dask worker {scheduler.address}`) and rerun"
             )
@@ -106,7 +106,7 @@ def run_tasks(
 
     ``done`` is told of each result as it arrives. The first task to fail ends the run and its error
     is raised here: a ``SoftPropError`` keeps its type and message; a worker that died becomes a
-    ``ScaleError`` naming the task. The other tasks are cancelled; with ``stop``, which must make the
+    ``SchedulerError`` naming the task. The other tasks are cancelled; with ``stop``, which must make the
     tasks yet to start return at once, they are stopped that way and waited for instead, because
     Dask cannot interrupt a running task and a task that writes files must be over before its
     folder is removed.
@@ -126,7 +126,7 @@ def run_tasks(
                 done(results[future.key])
     except KilledWorker as error:
         _end(client, futures, stop)
-        raise ScaleError(
+        raise SchedulerError(
             f"{name}: a Dask worker died running task {error.task} (out of memory or killed); "
             "give the workers more memory or fewer frames per task, then rerun"
         ) from error

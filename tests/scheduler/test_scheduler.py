@@ -11,8 +11,7 @@ import pytest
 from click.testing import CliRunner
 
 from softprop_data.cli import main
-from softprop_data.scale import ScaleError, Scheduler, parse_scheduler
-from softprop_data.scale.scheduler import dask_client
+from softprop_data.scheduler import Scheduler, SchedulerError, dask_client, parse_scheduler
 
 
 @pytest.mark.parametrize(
@@ -45,7 +44,7 @@ def test_the_three_kinds_of_scheduler_are_understood_and_print_as_given(text: st
     ],
 )
 def test_anything_else_is_refused_with_the_accepted_forms(text: str) -> None:
-    with pytest.raises(ScaleError, match=r"use local, dask .* or dask://HOST:PORT"):
+    with pytest.raises(SchedulerError, match=r"use local, dask .* or dask://HOST:PORT"):
         parse_scheduler(text)
 
 
@@ -68,7 +67,7 @@ def test_an_address_where_no_scheduler_answers_is_named_within_the_timeout() -> 
         port = probe.getsockname()[1]
     started = time.monotonic()
     unreachable = dask_client(parse_scheduler(f"dask://127.0.0.1:{port}"), workers=1, timeout_s=1.0)
-    with pytest.raises(ScaleError, match=rf"dask://127\.0\.0\.1:{port}: no Dask scheduler answered"), unreachable:
+    with pytest.raises(SchedulerError, match=rf"dask://127\.0\.0\.1:{port}: no Dask scheduler answered"), unreachable:
         pass
     assert time.monotonic() - started < 10.0
 
@@ -85,5 +84,5 @@ def test_a_cluster_without_workers_is_refused_rather_than_waited_on() -> None:
     ) as empty:
         address = "dask://" + empty.scheduler_address.removeprefix("tcp://")
         idle = dask_client(parse_scheduler(address), workers=1)
-        with pytest.raises(ScaleError, match=r"has no worker.*start workers"), idle:
+        with pytest.raises(SchedulerError, match=r"has no worker.*start workers"), idle:
             pass

@@ -37,9 +37,9 @@ from softprop_data.converters.pipeline import (
 from softprop_data.errors import ConversionError, RecordError
 from softprop_data.format.fingerprint import fingerprint_of_file
 from softprop_data.format.reader import attribute_list, open_dataset
-from softprop_data.format.records import ExternalView, InternalCamera
 from softprop_data.format.writer import HDF5_LIBVER
-from softprop_data.scale.scheduler import Scheduler, dask_client, parse_scheduler, run_tasks
+from softprop_data.records.dataset import ExternalView, InternalCamera
+from softprop_data.scheduler import Scheduler, dask_client, parse_scheduler, run_tasks
 
 __all__ = ["ShardResult", "convert_shard", "convert_sources"]
 

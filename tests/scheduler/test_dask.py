@@ -16,9 +16,9 @@ from click.testing import CliRunner
 
 from softprop_data.cli import main
 from softprop_data.converters import ConvertOptions, convert
+from softprop_data.converters.distributed import convert_sources
 from softprop_data.errors import ConversionError, SoftPropError
 from softprop_data.format import open_dataset, validate
-from softprop_data.scale.convert import convert_sources
 from softprop_data.scoring import SubmissionInfo, SubmissionWriter
 from softprop_data.scoring.score import score_submission
 from softprop_data.simulate import SimulationConfig, simulate
