@@ -27,7 +27,8 @@ import numpy as np
 from rosbags.highlevel import AnyReader
 
 from softprop_data.capture.depth import depth_to_points
-from softprop_data.capture.mapping import read_mapping, write_mapping
+from softprop_data.capture.mapping_reader import read_mapping
+from softprop_data.capture.mapping_writer import write_mapping
 from softprop_data.simulate import SimulationConfig, simulate
 from softprop_data.simulate.geometry import intrinsics_from_fov
 

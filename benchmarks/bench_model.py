@@ -95,13 +95,13 @@ def accuracy(body: str, frames: int, budget: float, image_res: int, root: Path) 
     write_manifest(make_split(dataset, "session", leakage=False), split)
     scores: dict[str, Any] = {}
     for name in ("knn", "rest"):
-        run_baseline(name, dataset, split, folder / f"{name}.h5")
+        run_baseline(name, dataset, split, folder / f"{name}.h5", overwrite=True)
         scores[name] = _mean_hausdorff(dataset, split, folder / f"{name}.h5", folder / f"{name}-scores")
     started = time.monotonic()
     config = TrainConfig(epochs=1000, image_size=(image_res, image_res), points=1024, budget_minutes=budget)
     run = train(dataset, split, folder / "run", config, resume=(folder / "run" / "run.json").exists())
     minutes = (time.monotonic() - started) / 60
-    predict(folder / "run", dataset, split, folder / "deepsoro.h5", points=10_000)
+    predict(folder / "run", dataset, split, folder / "deepsoro.h5", points=10_000, overwrite=True)
     scores["deepsoro"] = _mean_hausdorff(dataset, split, folder / "deepsoro.h5", folder / "deepsoro-scores")
     reduction = 1.0 - scores["deepsoro"]["hausdorff_mean_mm"] / scores["knn"]["hausdorff_mean_mm"]
     print(f"{body}: {frames} frames, {len(run['history'])} epochs in {minutes:.1f} min")

@@ -1,7 +1,7 @@
 """Scoring cost against frame count, 1k to 100k frames: does it grow linearly?
 
 Synthetic frames, no HDF5: each size runs the scorer's own per-frame path
-(``softprop_data.scoring.score._rows``: chunks of 64 frames, ``score_frames_parallel`` on
+(``softprop_data.scoring.rows.frame_rows``: chunks of 64 frames, ``score_frames_parallel`` on
 ``--workers`` threads, the legacy number) and then the reduction ``aggregate_rows`` over all the
 rows, as ``score_submission`` does between reading the files and writing results.json. Clouds
 have ``--points`` points (1,000 by default, so that 100k frames take minutes), cycled from 40
@@ -35,13 +35,16 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 # as `softprop-data score` does: worker threads take whole frames, so OpenMP inside pykdtree stays at one thread
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 import numpy.typing as npt
+
+if TYPE_CHECKING:
+    from softprop_data.scoring.rows import ScoreJob
 
 POOL = 40
 SESSIONS = 10
@@ -60,11 +63,13 @@ def make_pool(points: int) -> list[tuple[Cloud, Cloud]]:
     return pool
 
 
-def jobs(pool: list[tuple[Cloud, Cloud]], frames: int) -> Iterator[dict[str, Any]]:
+def jobs(pool: list[tuple[Cloud, Cloud]], frames: int) -> Iterator[ScoreJob]:
+    from softprop_data.scoring.rows import ScoreJob
+
     for index in range(frames):
         pred, gt = pool[index % POOL]
         session = f"s{index % SESSIONS:02d}"
-        yield {"frame_uid": f"{session}/{index:06d}", "session_id": session, "view": "kinect0", "pred": pred, "gt": gt}
+        yield ScoreJob(f"{session}/{index:06d}", session, "kinect0", pred, gt)
         # keep=None: no occlusion mask, as for a view recorded without visibility
 
 
@@ -78,10 +83,10 @@ class Timing:
 
 def score(pool: list[tuple[Cloud, Cloud]], frames: int, workers: int) -> Timing:
     from softprop_data.metrics import DEFAULT_TAUS_MM, aggregate_rows
-    from softprop_data.scoring.score import _rows
+    from softprop_data.scoring.rows import frame_rows
 
     wall, cpu = time.perf_counter(), time.process_time()
-    rows = list(_rows(({**job, "keep": None} for job in jobs(pool, frames)), DEFAULT_TAUS_MM, workers, None))
+    rows = [row.columns() for row in frame_rows(jobs(pool, frames), DEFAULT_TAUS_MM, workers)]
     keys = [key for key in rows[0] if key not in ("frame_uid", "session_id", "view")]
     reduction = time.perf_counter()
     summary = aggregate_rows(rows, keys)

@@ -60,6 +60,7 @@ def write_with_softprop(path: Path, frames: list[Frame], encoding: str) -> None:
         views=views,
         normalization=Normalization(np.zeros(3), 150.0),
         source=SourceInfo("other", "0" * 64),
+        overwrite=True,
         image_encoding=encoding,  # type: ignore[arg-type]
     ) as writer:
         writer.write_session(SessionInfo("s01", "free"), frames)

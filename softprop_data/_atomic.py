@@ -22,6 +22,7 @@ __all__ = [
     "atomic_destination",
     "is_storage_failure",
     "refuse_existing",
+    "refuse_existing_file",
     "remove_stale_siblings",
     "storage_errno",
     "storage_error",
@@ -40,6 +41,13 @@ def refuse_existing(destination: Path, overwrite: bool) -> None:
     """Raise ``OutputExistsError`` when ``destination`` exists and ``overwrite`` was not asked for."""
     if not overwrite and (destination.exists() or destination.is_symlink()):
         raise OutputExistsError(f"{destination} already exists; pass --overwrite to replace it")
+
+
+def refuse_existing_file(destination: Path, overwrite: bool) -> None:
+    """``refuse_existing`` for an output that must be a file: a folder is refused even with ``overwrite``."""
+    if destination.is_dir():
+        raise OutputExistsError(f"{destination} is a folder; give a file name")
+    refuse_existing(destination, overwrite)
 
 
 def temporary_sibling(destination: Path) -> Path:

@@ -25,7 +25,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from softprop_data._atomic import atomic_destination
 from softprop_data.errors import SoftPropError
@@ -33,6 +33,9 @@ from softprop_data.format.info import describe, summary_text
 from softprop_data.format.validate import validate
 from softprop_data.simulate import SimulationConfig, simulate
 from softprop_data.simulate.presets import get_preset
+
+if TYPE_CHECKING:
+    from softprop_data.models.train import Progress
 
 __all__ = ["DemoPlan", "DemoResult", "demo_plan", "run_demo"]
 
@@ -146,6 +149,7 @@ class _Demo:
                 result = convert(
                     [self.path(recording)],
                     output,
+                    overwrite=True,
                     progress=self.progress(f"convert {recording}", self.plan.recording_frames),
                     echo=lambda line: self.echo("      " + line),
                 )
@@ -164,15 +168,14 @@ class _Demo:
     # -- 3: splits --------------------------------------------------------------------------
 
     def split(self, datasets: dict[str, Path]) -> dict[str, Path]:
-        from softprop_data.simulate.presets import official_split
-        from softprop_data.splits import make_split, write_manifest
+        from softprop_data.splits import make_split, official_split, write_manifest
 
         self.echo("[3] split by session (the presets' official splits); the toy also at random")
         splits = {name: self.path(f"{name}-split-session.json") for name in datasets}
         splits["toy-random"] = self.path("toy-split-random.json")
         if not self.stages.finished("split", list(splits.values())):
             for name, dataset in datasets.items():
-                official_split(dataset, DATASETS[name], splits[name])
+                official_split(dataset, DATASETS[name], splits[name], overwrite=True)
             write_manifest(make_split(datasets["toy"], "random"), splits["toy-random"])
             self.stages.mark("split")
         for path in splits.values():
@@ -195,10 +198,8 @@ class _Demo:
             return submissions
         for name, dataset in datasets.items():
             for baseline in ("knn", "rest"):
-                summary = run_baseline(baseline, dataset, splits[name], submissions[name][baseline])
-                self.echo(
-                    f"    {name} {baseline}: {summary['frames']} frames, {summary['stored_floats']:,} stored floats"
-                )
+                summary = run_baseline(baseline, dataset, splits[name], submissions[name][baseline], overwrite=True)
+                self.echo(f"    {name} {baseline}: {summary.frames} frames, {summary.stored_floats:,} stored floats")
             run_dir = self.path(f"{name}-deepsoro-run")
             shutil.rmtree(run_dir, ignore_errors=True)
             config = TrainConfig(
@@ -213,15 +214,22 @@ class _Demo:
                 f"    {name} deepsoro: {len(run['history'])} epochs, {steps} steps, "
                 f"{run['parameters']['total']:,} weights"
             )
-            predict(run_dir, dataset, splits[name], submissions[name]["deepsoro"], points=self.plan.predict_points)
-        run_baseline("knn", datasets["toy"], splits["toy-random"], submissions["toy-random"]["knn"])
+            predict(
+                run_dir,
+                dataset,
+                splits[name],
+                submissions[name]["deepsoro"],
+                points=self.plan.predict_points,
+                overwrite=True,
+            )
+        run_baseline("knn", datasets["toy"], splits["toy-random"], submissions["toy-random"]["knn"], overwrite=True)
         self.stages.mark("predict")
         return submissions
 
-    def _loss_progress(self, name: str) -> Callable[[Any], None]:
+    def _loss_progress(self, name: str) -> Callable[[Progress], None]:
         advance = self.progress(f"train deepsoro on {name}", 0)
 
-        def update(state: Any) -> None:
+        def update(state: Progress) -> None:
             advance(1)
 
         return update
@@ -295,7 +303,11 @@ class _Demo:
         for name in datasets:
             uid = json.loads(splits[name].read_text())["parts"]["test"]["frame_uids"][0]
             drawn = show_frame(
-                datasets[name], uid, self.path("figures", f"{name}-frame.png"), submission=submissions[name]["deepsoro"]
+                datasets[name],
+                uid,
+                self.path("figures", f"{name}-frame.png"),
+                submission=submissions[name]["deepsoro"],
+                overwrite=True,
             )
             self.echo(f"    {drawn.path}: frame {uid}, view {drawn.view}")
         network, _, body = load_network(self.path("toy-deepsoro-run"))
@@ -303,7 +315,7 @@ class _Demo:
             network, self.plan.bench_points, torch.device("cpu"), body=body, min_seconds=0.5, plain=False
         )
         table = [{"points": row.points, "hz": row.hz, "device": "CPU (this machine)"} for row in rows]
-        plot_bench(table, self.path("figures", "bench.png"))
+        plot_bench(table, self.path("figures", "bench.png"), overwrite=True)
         rates = ", ".join(f"{row['hz']:.1f} Hz at {row['points']:,}" for row in table)
         self.echo(f"    {self.path('figures', 'bench.png')}: toy network, batch 1: {rates}")
         self.stages.mark("figures")

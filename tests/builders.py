@@ -103,12 +103,12 @@ SESSIONS = [
 
 
 def write_dataset(
-    path: Path, *, image_encoding: str = "raw", frames_per_session: tuple[int, ...] = (4, 3)
+    path: Path, *, image_encoding: str = "raw", frames_per_session: tuple[int, ...] = (4, 3), overwrite: bool = False
 ) -> dict[str, Any]:
     """Write a two-session dataset; return what was given, for comparisons."""
     given = header()
     frames = {}
-    with DatasetWriter(path, image_encoding=image_encoding, **given) as writer:  # type: ignore[arg-type]
+    with DatasetWriter(path, image_encoding=image_encoding, overwrite=overwrite, **given) as writer:  # type: ignore[arg-type]
         for index, (info, count) in enumerate(zip(SESSIONS, frames_per_session, strict=True)):
             frames[info.id] = make_frames(index, count, with_pose=index == 0)
             writer.write_session(info, frames[info.id])

@@ -85,7 +85,7 @@ def test_the_quick_demo_runs_every_stage_and_resumes(tmp_path: Path) -> None:
 def test_every_export_format_carries_its_mapping_and_the_clock_truth(tmp_path: Path, fmt: str) -> None:
     import h5py
 
-    from softprop_data.capture.mapping import read_mapping
+    from softprop_data.capture.mapping_reader import read_mapping
 
     output = tmp_path / fmt
     arguments = [

@@ -9,9 +9,18 @@ import pytest
 from click.testing import CliRunner
 
 from softprop_data.cli import main
+from softprop_data.errors import OutputExistsError
 from softprop_data.format import open_dataset
 from softprop_data.simulate import SimulationConfig, simulate
-from softprop_data.splits import SplitError, check_manifest, make_split, manifest_sha256, read_manifest, write_manifest
+from softprop_data.splits import (
+    SplitError,
+    check_manifest,
+    make_split,
+    manifest_sha256,
+    read_manifest,
+    write_manifest,
+    write_split,
+)
 
 SCHEMA = Path(__file__).resolve().parents[1] / "schemas" / "split-1.0.json"
 
@@ -144,3 +153,15 @@ def test_the_command_writes_and_shows_a_manifest_with_its_verdict(toy: Path, tmp
     assert shown.exit_code == 0 and json.loads(shown.output)["sha256"] == manifest_sha256(output)
     bad = CliRunner().invoke(main, ["split", str(toy), "--ratio", "five", "-o", str(tmp_path / "x.json")])
     assert bad.exit_code == 2
+
+
+def test_an_existing_manifest_is_refused_unless_overwrite(toy: Path, tmp_path: Path) -> None:
+    output = tmp_path / "split.json"
+    output.write_text("{}", encoding="utf-8")
+    with pytest.raises(OutputExistsError, match="already exists; pass --overwrite to replace it"):
+        write_split(toy, "session", output)
+    assert output.read_text(encoding="utf-8") == "{}"
+    refused = CliRunner().invoke(main, ["split", str(toy), "-o", str(output)])
+    assert refused.exit_code == 2 and "already exists" in refused.output
+    written = write_split(toy, "session", output, overwrite=True)
+    assert written.sha256 == manifest_sha256(output) and read_manifest(output) == written.manifest

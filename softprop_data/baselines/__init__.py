@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
+from softprop_data.baselines.errors import BaselineError
 from softprop_data.baselines.knn import KnnModel, fit_knn
-from softprop_data.baselines.run import BASELINES, run_baseline
+from softprop_data.baselines.run import BASELINES, BaselineRun, run_baseline
 
-__all__ = ["BASELINES", "KnnModel", "fit_knn", "run_baseline"]
+__all__ = ["BASELINES", "BaselineError", "BaselineRun", "KnnModel", "fit_knn", "run_baseline"]

@@ -9,17 +9,16 @@ every training cloud it may copy.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from softprop_data.features import thumbnail_features
 from softprop_data.format.reader import SoftPropDataset
-from softprop_data.splits import thumbnail_features
 
-__all__ = ["KnnModel", "fit_knn", "knn_stored_floats", "thumbnail_features"]
+__all__ = ["KnnModel", "fit_knn", "knn_stored_floats"]
 
 
 @dataclass(frozen=True)
@@ -47,7 +46,9 @@ class KnnModel:
         return int(self.mean.size + self.basis.size + self.projections.size + clouds)
 
 
-def fit_knn(dataset: SoftPropDataset, train_indices: list[int], dims: int = 512, progress: Any = None) -> KnnModel:
+def fit_knn(
+    dataset: SoftPropDataset, train_indices: list[int], dims: int = 512, progress: Callable[[int], None] | None = None
+) -> KnnModel:
     """PCA over the training frames' thumbnails, keeping ``dims`` components (at most N - 1)."""
     features = []
     for index in train_indices:

@@ -2,27 +2,47 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
-from softprop_data.baselines.knn import KnnModel, fit_knn, thumbnail_features
-from softprop_data.errors import SoftPropError
+from softprop_data._atomic import refuse_existing
+from softprop_data.baselines.errors import BaselineError
+from softprop_data.baselines.knn import KnnModel, fit_knn
+from softprop_data.features import thumbnail_features
 from softprop_data.format.reader import SoftPropDataset, open_dataset
 from softprop_data.scoring.submission import ALL_VIEWS, SubmissionInfo, SubmissionWriter
 from softprop_data.splits import check_manifest, cited_fingerprint, manifest_sha256, read_manifest
 
-__all__ = ["BASELINES", "run_baseline"]
+__all__ = ["BASELINES", "BaselineError", "BaselineRun", "run_baseline"]
 
 BASELINES = ("knn", "rest")
+Clouds = dict[str, npt.NDArray[np.float32]]
 
 
-class BaselineError(SoftPropError):
-    """A baseline cannot be fitted or applied."""
+@dataclass(frozen=True)
+class BaselineRun:
+    """What ``run_baseline`` wrote: the submission, its frames, and what the method cost."""
+
+    output: str
+    method: str
+    frames: int
+    runtime_ms_per_frame: float
+    fit_seconds: float
+    stored_floats: int  # floats the method keeps to predict
+    pca_dims: int | None = None  # knn only: the PCA components kept
+
+    def to_dict(self) -> dict[str, object]:
+        document = dataclasses.asdict(self)
+        if self.pca_dims is None:
+            del document["pca_dims"]
+        return document
 
 
 def _rest_shape(dataset: SoftPropDataset) -> npt.NDArray[np.float32]:
@@ -38,9 +58,15 @@ def run_baseline(
     *,
     part: str = "test",
     dims: int = 512,
+    overwrite: bool = False,
     progress: Callable[[int], None] | None = None,
-) -> dict[str, object]:
-    """Fit ``knn`` or ``rest`` on the training part, predict ``part``, write the submission to ``output``."""
+) -> BaselineRun:
+    """Fit ``knn`` or ``rest`` on the training part, predict ``part``, write the submission to ``output``.
+
+    An existing ``output`` is refused (``OutputExistsError``) unless ``overwrite``.
+    """
+    path = Path(output)
+    refuse_existing(path, overwrite)
     if name not in BASELINES:
         raise BaselineError(f"unknown baseline {name!r}; use one of {', '.join(BASELINES)}")
     manifest = read_manifest(split_path)
@@ -48,18 +74,19 @@ def run_baseline(
         check_manifest(manifest, dataset, str(split_path))
         train = [dataset.index_of(uid) for uid in manifest.part("train").frame_uids]
         targets = list(manifest.part(part).frame_uids)
-        info_extra: dict[str, object] = {}
+        pca_dims: int | None = None
         start = time.perf_counter()
+        predictions: Iterator[Clouds]
         if name == "rest":
             rest = _rest_shape(dataset)
             views = [ALL_VIEWS]
             predictions = ({ALL_VIEWS: rest} for _ in targets)
-            info_extra["stored_floats"] = int(rest.size)
+            stored_floats = int(rest.size)
         else:
             model = fit_knn(dataset, train, dims, progress)
             views = list(dataset.views)
-            info_extra["stored_floats"] = model.stored_floats(dataset)
-            info_extra["pca_dims"] = int(model.basis.shape[0])
+            stored_floats = model.stored_floats(dataset)
+            pca_dims = int(model.basis.shape[0])
             predictions = (_knn_prediction(dataset, model, dataset.index_of(uid)) for uid in targets)
         info = SubmissionInfo(
             method=name,
@@ -68,7 +95,6 @@ def run_baseline(
             description=f"softprop-data reference baseline {name}",
             hardware="cpu",
         )
-        path = Path(output)
         writer = SubmissionWriter(path, info, views)
         predict_start = time.perf_counter()
         for uid, clouds in zip(targets, predictions, strict=True):
@@ -76,19 +102,12 @@ def run_baseline(
             if progress is not None:
                 progress(1)
         runtime_ms = (time.perf_counter() - predict_start) * 1000.0 / max(len(targets), 1)
-        writer.info = SubmissionInfo(**{**info.__dict__, "runtime_ms_per_frame": runtime_ms})
+        writer.info = dataclasses.replace(info, runtime_ms_per_frame=runtime_ms)
         writer.close()
-    return {
-        "output": str(path),
-        "method": name,
-        "frames": len(targets),
-        "runtime_ms_per_frame": runtime_ms,
-        "fit_seconds": predict_start - start,
-        **info_extra,
-    }
+    return BaselineRun(str(path), name, len(targets), runtime_ms, predict_start - start, stored_floats, pca_dims)
 
 
-def _knn_prediction(dataset: SoftPropDataset, model: KnnModel, index: int) -> dict[str, npt.NDArray[np.float32]]:
+def _knn_prediction(dataset: SoftPropDataset, model: KnnModel, index: int) -> Clouds:
     projection = model.project(thumbnail_features(dataset, index))
     clouds = {}
     for view in dataset.views:

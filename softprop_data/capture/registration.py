@@ -34,7 +34,7 @@ import numpy.typing as npt
 from softprop_data._open3d import open3d
 from softprop_data.errors import ConversionError
 
-__all__ = ["Registration", "normalization_for", "register_views", "to_mm", "to_normalized"]
+__all__ = ["RegisteredView", "normalization_for", "register_views", "to_mm", "to_normalized"]
 
 FloatArray = npt.NDArray[np.floating[Any]]
 Matrix = npt.NDArray[np.float64]
@@ -44,7 +44,7 @@ _CONVERGED_MM = 0.01  # one more ICP iteration moves no point further than this
 
 
 @dataclass(frozen=True)
-class Registration:
+class RegisteredView:
     """A view's registered pose. ``converged`` is False when ICP stopped at the iteration limit still moving."""
 
     T_world_view: Matrix
@@ -91,13 +91,13 @@ def _still_moving(source: Any, target: Any, pose: Matrix, distance: float) -> bo
     return bool(np.max(np.linalg.norm(moved, axis=1)) > _CONVERGED_MM)
 
 
-def _register(source: Any, target: Any, initial: Matrix, max_distance_mm: float, iterations: int) -> Registration:
+def _register(source: Any, target: Any, initial: Matrix, max_distance_mm: float, iterations: int) -> RegisteredView:
     pose = np.asarray(initial, dtype=np.float64)
     for factor in _STAGES:
         result = _icp(source, target, pose, factor * max_distance_mm, iterations)
         pose = np.asarray(result.transformation, dtype=np.float64).copy()
     moving = _still_moving(source, target, pose, max_distance_mm)
-    return Registration(pose, float(result.fitness), float(result.inlier_rmse), not moving)
+    return RegisteredView(pose, float(result.fitness), float(result.inlier_rmse), not moving)
 
 
 def register_views(
@@ -109,7 +109,7 @@ def register_views(
     iterations: int = 100,
     min_fitness: float = 0.5,
     max_rotation_deg: float = 20.0,
-) -> dict[str, Registration]:
+) -> dict[str, RegisteredView]:
     """T_world_view of every view, each view's target cloud (N, 3) mm, in its camera frame, ICP'd onto the reference's.
 
     ``initial`` holds every view's guessed T_world_view; the reference keeps its own (fitness 1,
@@ -125,7 +125,7 @@ def register_views(
             )
     reference_pose = np.asarray(initial[reference], dtype=np.float64)
     target = _target(clouds[reference], reference_pose, max_distance_mm, f"reference view {reference}")
-    registered = {reference: Registration(reference_pose.copy(), 1.0, 0.0, True)}
+    registered = {reference: RegisteredView(reference_pose.copy(), 1.0, 0.0, True)}
     for name, points in clouds.items():
         if name == reference:
             continue
@@ -142,7 +142,7 @@ def _rotation_deg(first: Matrix, second: Matrix) -> float:
     return float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))))
 
 
-def _check(result: Registration, guess: Matrix, what: str, min_fitness: float, max_rotation_deg: float) -> None:
+def _check(result: RegisteredView, guess: Matrix, what: str, min_fitness: float, max_rotation_deg: float) -> None:
     if result.fitness < min_fitness:
         rmse = f"{result.rmse_mm:.2f} mm" if result.fitness > 0 else "undefined (no point in reach)"
         raise ConversionError(

@@ -8,8 +8,17 @@ from __future__ import annotations
 
 import click
 
-from softprop_data.commands import dataset_tools, leaderboard, models
+from softprop_data.commands import convert, dataset, dataset_tools, leaderboard, models, scoring, simulate, splits
 
 __all__ = ["COMMANDS"]
 
-COMMANDS: list[click.Command] = [*models.COMMANDS, *leaderboard.COMMANDS, *dataset_tools.COMMANDS]
+COMMANDS: list[click.Command] = [
+    *models.COMMANDS,
+    *leaderboard.COMMANDS,
+    *dataset.COMMANDS,
+    *dataset_tools.COMMANDS,
+    *simulate.COMMANDS,
+    *splits.COMMANDS,
+    *scoring.COMMANDS,
+    *convert.COMMANDS,
+]

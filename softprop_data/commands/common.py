@@ -1,14 +1,85 @@
-"""What every command module shares: JSON printing and progress bars."""
+"""What every command module shares: exit codes, path types, option decorators, JSON printing, progress bars.
+
+Each option is written once here; a command passes only its own help text where the wording differs.
+"""
 
 from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from typing import Any
+from pathlib import Path
+from typing import Any, TypeVar
 
 import click
 
-__all__ = ["print_json", "progress"]
+__all__ = [
+    "DATA_FILE",
+    "EXIT_BAD_DATA",
+    "EXIT_BAD_USAGE",
+    "INPUT_FILE",
+    "NEW_FILE",
+    "count_option",
+    "given_options",
+    "image_encoding_option",
+    "json_option",
+    "mapping_option",
+    "output_option",
+    "overwrite_option",
+    "part_option",
+    "print_json",
+    "progress",
+    "seed_option",
+    "split_option",
+    "workers_option",
+]
+
+EXIT_BAD_DATA = 1
+EXIT_BAD_USAGE = 2
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+INPUT_FILE = click.Path(exists=True, dir_okay=False, path_type=Path)
+"""An existing file (not a folder)."""
+NEW_FILE = click.Path(dir_okay=False, path_type=Path)
+"""A file path that may or may not exist yet (not a folder)."""
+
+
+def json_option(help: str) -> Callable[[F], F]:
+    """``--json``: print a JSON object for scripts instead of text (bound to ``as_json``)."""
+    return click.option("--json", "as_json", is_flag=True, help=help)
+
+
+def overwrite_option(help: str = "Replace OUTPUT if it exists.") -> Callable[[F], F]:
+    """``--overwrite``: replace an existing output instead of refusing it (exit 2)."""
+    return click.option("--overwrite", is_flag=True, help=help)
+
+
+def image_encoding_option(help: str) -> Callable[[F], F]:
+    """``--image-encoding raw|png|jpeg`` for writers of internal images."""
+    return click.option(
+        "--image-encoding", type=click.Choice(["raw", "png", "jpeg"]), default="raw", show_default=True, help=help
+    )
+
+
+def workers_option(help: str, default: int = 2, minimum: int = 1) -> Callable[[F], F]:
+    """``--workers N``: threads or processes, whatever the command parallelises over."""
+    return click.option("--workers", type=click.IntRange(min=minimum), default=default, show_default=True, help=help)
+
+
+def split_option(help: str = "The split manifest (softprop-data split).", required: bool = True) -> Callable[[F], F]:
+    """``--split FILE``: an existing split manifest (bound to ``split_path``)."""
+    return click.option("--split", "split_path", type=INPUT_FILE, required=required, help=help)
+
+
+def part_option(help: str) -> Callable[[F], F]:
+    """``--part NAME``: which part of the split (default ``test``)."""
+    return click.option("--part", default="test", show_default=True, help=help)
+
+
+def seed_option(help: str, minimum: int | None = 0) -> Callable[[F], F]:
+    """``--seed N``: the same seed gives the same result."""
+    kind: Any = click.INT if minimum is None else click.IntRange(min=minimum)
+    return click.option("--seed", type=kind, default=0, show_default=True, help=help)
 
 
 def print_json(value: Any) -> None:
@@ -25,3 +96,31 @@ def progress(description: str, total: int | None, unit: str = "frame") -> Callab
         bar.update(count)
 
     return advance
+
+
+def given_options(*names: str) -> frozenset[str]:
+    """Which of the options ``names`` the user typed out (the others hold their defaults)."""
+    from click.core import ParameterSource
+
+    context = click.get_current_context()
+    defaults = (None, ParameterSource.DEFAULT, ParameterSource.DEFAULT_MAP)
+    return frozenset(name for name in names if context.get_parameter_source(name) not in defaults)
+
+
+DATA_FILE = click.Path(dir_okay=False, path_type=Path)
+"""A file that the library opens and checks itself: a missing one is bad data (exit 1), not bad usage."""
+
+
+def output_option(help: str, kind: click.Path | None = None) -> Callable[[F], F]:
+    """``-o/--output PATH`` (required): what the command writes; ``kind`` narrows the path (default: any path)."""
+    return click.option("-o", "--output", type=kind or click.Path(path_type=Path), required=True, help=help)
+
+
+def count_option(*names: str, default: int, help: str) -> Callable[[F], F]:
+    """``--NAME N``: how many of something, at least 1, with its default shown."""
+    return click.option(*names, type=click.IntRange(min=1), default=default, show_default=True, help=help)
+
+
+def mapping_option(help: str) -> Callable[[F], F]:
+    """``--mapping FILE``: an existing mapping file (bound to ``mapping_path``)."""
+    return click.option("--mapping", "mapping_path", type=INPUT_FILE, help=help)

@@ -6,38 +6,23 @@ from pathlib import Path
 
 import click
 
-from softprop_data.commands.common import print_json, progress
+from softprop_data.commands.common import INPUT_FILE, json_option, output_option, overwrite_option, print_json, progress
 
 __all__ = ["COMMANDS"]
 
 _FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
 
 
-def _check_new_output(output: Path, overwrite: bool) -> None:
-    if output.exists() and not overwrite:
-        raise click.UsageError(f"{output} already exists; pass --overwrite to replace it")
-    if output.is_dir():
-        raise click.UsageError(f"{output} is a folder; give a file name")
-
-
 @click.command()
-@click.argument("dataset", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("dataset", type=INPUT_FILE)
 @click.option("--frame", "frame_uid", required=True, help="The frame's uid, e.g. s04/000120.")
 @click.option(
-    "--submission",
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
-    help="Also draw this submission's prediction of the frame and its error.",
+    "--submission", type=INPUT_FILE, help="Also draw this submission's prediction of the frame and its error."
 )
 @click.option("--view", help="The outside view whose ground truth is drawn (default: the first with a cloud).")
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(path_type=Path),
-    required=True,
-    help="The figure to write: .png, .pdf or .svg.",
-)
-@click.option("--overwrite", is_flag=True, help="Replace OUTPUT if it exists.")
-@click.option("--json", "as_json", is_flag=True, help="Print what was drawn as JSON.")
+@output_option("The figure to write: .png, .pdf or .svg.")
+@overwrite_option()
+@json_option("Print what was drawn as JSON.")
 def show(
     dataset: Path,
     frame_uid: str,
@@ -50,10 +35,9 @@ def show(
     """Draw one frame: internal images, ground truth and prediction coloured by depth, the error in mm."""
     if output.suffix.lower() not in _FIGURE_SUFFIXES:
         raise click.BadParameter(f"{output} is not a .png, .pdf or .svg file name", param_hint="-o/--output")
-    _check_new_output(output, overwrite)
     from softprop_data.figures import show_frame
 
-    drawn = show_frame(dataset, frame_uid, output, submission=submission, view=view)
+    drawn = show_frame(dataset, frame_uid, output, submission=submission, view=view, overwrite=overwrite)
     if as_json:
         print_json(drawn.to_dict())
         return
@@ -65,14 +49,8 @@ def show(
 
 
 @click.command()
-@click.argument("dataset", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(path_type=Path),
-    required=True,
-    help="The Croissant JSON-LD file to write, e.g. croissant.json.",
-)
+@click.argument("dataset", type=INPUT_FILE)
+@output_option("The Croissant JSON-LD file to write, e.g. croissant.json.")
 @click.option("--name", help="Dataset name (default: the file's /@name).")
 @click.option("--description", help="Dataset description (default: the file's, or a summary of its contents).")
 @click.option("--url", help="The dataset's web page.")
@@ -81,8 +59,8 @@ def show(
 @click.option("--citation", help="How to cite the dataset, e.g. BibTeX (default: the file's citation metadata).")
 @click.option("--version", "version", help="Dataset version, MAJOR.MINOR.PATCH (default: the file's).")
 @click.option("--date-published", help="ISO 8601 date (default: the file's creation date).")
-@click.option("--overwrite", is_flag=True, help="Replace OUTPUT if it exists.")
-@click.option("--json", "as_json", is_flag=True, help="Print the card's path, sha256 and missing fields as JSON.")
+@overwrite_option()
+@json_option("Print the card's path, sha256 and missing fields as JSON.")
 def card(
     dataset: Path,
     output: Path,
@@ -98,11 +76,11 @@ def card(
     as_json: bool,
 ) -> None:
     """Write an MLCommons Croissant 1.0 JSON-LD card of DATASET: record sets, licence, citation, sha256."""
-    _check_new_output(output, overwrite)
     from softprop_data.format.croissant import CardInfo, write_card
 
     info = CardInfo(name, description, url, content_url, license_, citation, version, date_published)
-    written = write_card(dataset, output, info, progress=progress("sha256", dataset.stat().st_size, "B"))
+    sha256_progress = progress("sha256", dataset.stat().st_size, "B")
+    written = write_card(dataset, output, info, progress=sha256_progress, overwrite=overwrite)
     if as_json:
         print_json(written.to_dict())
         return

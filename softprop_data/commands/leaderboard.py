@@ -2,20 +2,28 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
-from typing import Any
 
 import click
 
-from softprop_data.commands.common import print_json, progress
+from softprop_data.commands.common import (
+    INPUT_FILE,
+    NEW_FILE,
+    json_option,
+    overwrite_option,
+    part_option,
+    print_json,
+    progress,
+    split_option,
+    workers_option,
+)
 
 __all__ = ["COMMANDS"]
 
 _STORE_DEFAULT = "leaderboard/leaderboard.sqlite"
 _store_option = click.option(
     "--store",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=NEW_FILE,
     default=_STORE_DEFAULT,
     show_default=True,
     help="The SQLite store (relative to the current directory).",
@@ -26,7 +34,6 @@ _metric_option = click.option(
     show_default=True,
     help="NAME.STATISTIC to rank by (lower is better, higher for fscore/precision/recall).",
 )
-_InputFile = click.Path(exists=True, dir_okay=False, path_type=Path)
 
 
 @click.group("leaderboard")
@@ -35,17 +42,17 @@ def leaderboard() -> None:
 
 
 @leaderboard.command("submit")
-@click.argument("dataset", type=_InputFile)
-@click.option("--split", "split_path", type=_InputFile, required=True, help="The split manifest.")
-@click.option("--submission", type=_InputFile, required=True, help="The predictions (softprop-submission HDF5).")
+@click.argument("dataset", type=INPUT_FILE)
+@split_option(help="The split manifest.")
+@click.option("--submission", type=INPUT_FILE, required=True, help="The predictions (softprop-submission HDF5).")
 @click.option("--method", required=True, help="The method's name on the board.")
 @click.option("--authors", default="", help="Who made the method.")
 @click.option("--description", default="", help="One or two sentences about the method.")
-@click.option("--labels", type=_InputFile, help="labels.h5 of a public DATASET (from export-public).")
-@click.option("--part", default="test", show_default=True, help="The split part to score.")
-@click.option("--workers", type=click.IntRange(min=1), default=2, show_default=True, help="Scoring threads.")
+@click.option("--labels", type=INPUT_FILE, help="labels.h5 of a public DATASET (from export-public).")
+@part_option("The split part to score.")
+@workers_option("Scoring threads.")
 @_store_option
-@click.option("--json", "as_json", is_flag=True, help="Print the stored entry as JSON.")
+@json_option("Print the stored entry as JSON.")
 def submit_command(
     dataset: Path,
     split_path: Path,
@@ -60,7 +67,6 @@ def submit_command(
     as_json: bool,
 ) -> None:
     """Score SUBMISSION again on DATASET's split and add it to the board (a results file is never proof)."""
-    os.environ.setdefault("OMP_NUM_THREADS", "1")  # whole frames per thread, as in `score`
     from softprop_data.leaderboard.submit import submit
 
     if not method.strip():
@@ -94,44 +100,20 @@ def submit_command(
         )
 
 
-def _shown(board: Any, ranked: Any) -> dict[str, Any]:
-    entry = ranked.entry
-    scores = {key: value for key, value in entry.results.items() if isinstance(value, dict) and "mean" in value}
-    return {
-        "rank": ranked.rank,
-        "method": entry.method,
-        "authors": entry.authors,
-        "dataset": entry.dataset_name,
-        "dataset_fingerprint": entry.dataset_fingerprint,
-        "split": entry.split_name,
-        "split_sha256": entry.split_sha256,
-        "metric": board.metric,
-        "value": ranked.value,
-        "scores": {**scores, "relative_error": entry.results.get("relative_error")},
-        "runtime_ms_per_frame": entry.runtime_ms_per_frame,
-        "metric_version": entry.metric_version,
-        "package_version": entry.package_version,
-        "submission_sha256": entry.submission_sha256,
-        "submitted_utc": entry.submitted_utc,
-    }
-
-
 @leaderboard.command("show")
 @click.option("--dataset", help="Only this dataset (its name or a fingerprint prefix).")
 @click.option("--split", help="Only this split (its name or a sha256 prefix).")
 @_metric_option
 @_store_option
-@click.option("--json", "as_json", is_flag=True, help="Print a list of entries, best first, with their scores.")
+@json_option("Print a list of entries, best first, with their scores.")
 def show(dataset: str | None, split: str | None, metric: str, store: Path, as_json: bool) -> None:
     """Print the ranked boards, one per dataset and split (ties: docs/leaderboard.md)."""
     from softprop_data.leaderboard.ranking import boards
-    from softprop_data.leaderboard.store import LeaderboardStore
+    from softprop_data.leaderboard.store import stored_entries
 
-    with LeaderboardStore(store, create=False) as opened:
-        entries = [entry for _, entry in opened.entries()]
-    made = boards(entries, metric, dataset=dataset, split=split)
+    made = boards(stored_entries(store), metric, dataset=dataset, split=split)
     if as_json:
-        print_json([_shown(board, ranked) for board in made for ranked in board.ranked])
+        print_json([shown for board in made for shown in board.to_dicts()])
         return
     if not made:
         click.echo(f"{store}: no entries" + (" match" if dataset or split else ""))
@@ -160,11 +142,9 @@ def show(dataset: str | None, split: str | None, metric: str, store: Path, as_js
 def render(output: Path, metric: str, store: Path) -> None:
     """Write README.md, a self-contained index.html and one entries/*.json per entry."""
     from softprop_data.leaderboard.render import write_board
-    from softprop_data.leaderboard.store import LeaderboardStore
+    from softprop_data.leaderboard.store import stored_entries
 
-    with LeaderboardStore(store, create=False) as opened:
-        entries = [entry for _, entry in opened.entries()]
-    written = write_board(entries, output, metric)
+    written = write_board(stored_entries(store), output, metric)
     click.echo(f"{output}: README.md, index.html and {len(written) - 2} entries/*.json")
 
 
@@ -172,7 +152,7 @@ def render(output: Path, metric: str, store: Path) -> None:
 @click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--replace", is_flag=True, help="Delete the store's entries first: it then holds exactly FOLDER's.")
 @_store_option
-@click.option("--json", "as_json", is_flag=True, help="Print the counts as JSON.")
+@json_option("Print the counts as JSON.")
 def import_command(folder: Path, replace: bool, store: Path, as_json: bool) -> None:
     """Rebuild the store from published entries/*.json (a maintainer's tool; submissions go through submit)."""
     from softprop_data.leaderboard.submit import import_entries
@@ -188,29 +168,24 @@ def import_command(folder: Path, replace: bool, store: Path, as_json: bool) -> N
 
 
 @click.command("export-public")
-@click.argument("dataset", type=_InputFile)
-@click.option("--split", "split_path", type=_InputFile, required=True, help="The split manifest.")
-@click.option(
-    "-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True, help="The public file to write."
-)
-@click.option(
-    "--labels-out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="The labels file to write."
-)
-@click.option("--part", default="test", show_default=True, help="The split part whose clouds are hidden.")
-@click.option("--overwrite", is_flag=True, help="Replace the outputs if they exist.")
-@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
+@click.argument("dataset", type=INPUT_FILE)
+@split_option(help="The split manifest.")
+@click.option("-o", "--output", type=NEW_FILE, required=True, help="The public file to write.")
+@click.option("--labels-out", type=NEW_FILE, required=True, help="The labels file to write.")
+@part_option("The split part whose clouds are hidden.")
+@overwrite_option("Replace the outputs if they exist.")
+@json_option("Print what was written as JSON.")
 def export_public_command(
     dataset: Path, split_path: Path, output: Path, labels_out: Path, part: str, overwrite: bool, as_json: bool
 ) -> None:
     """Write DATASET without the clouds of the split's test frames, and those clouds apart as hidden labels."""
     from softprop_data.leaderboard.public import export_public
 
-    for path in (output, labels_out):
-        if path.exists() and not overwrite:
-            raise click.UsageError(f"{path} already exists; pass --overwrite to replace it")
     if output.resolve() == labels_out.resolve():
         raise click.UsageError("-o and --labels-out must be two different files")
-    written = export_public(dataset, split_path, output, labels_out, part=part, progress=progress("export", None))
+    written = export_public(
+        dataset, split_path, output, labels_out, part=part, overwrite=overwrite, progress=progress("export", None)
+    )
     if as_json:
         print_json(
             {

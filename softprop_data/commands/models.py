@@ -4,18 +4,34 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
-from softprop_data.commands.common import print_json, progress
+from softprop_data.commands.common import (
+    INPUT_FILE,
+    NEW_FILE,
+    count_option,
+    json_option,
+    output_option,
+    overwrite_option,
+    part_option,
+    print_json,
+    progress,
+    seed_option,
+    split_option,
+    workers_option,
+)
+
+if TYPE_CHECKING:
+    from softprop_data.models.train import Progress, TrainConfig
 
 __all__ = ["COMMANDS"]
 
 Command = TypeVar("Command", bound=Callable[..., Any])
 
-_DATASET = click.Path(exists=True, dir_okay=False, path_type=Path)
 _RUN = click.Path(exists=True, file_okay=False, path_type=Path)
+_FOLDER = click.Path(file_okay=False, path_type=Path)
 
 
 def _int_list(value: str, option: str) -> list[int]:
@@ -28,47 +44,40 @@ def _int_list(value: str, option: str) -> list[int]:
     return numbers
 
 
-def _split_option() -> Callable[[Command], Command]:
-    return click.option(
-        "--split",
-        "split_path",
-        type=_DATASET,
-        required=True,
-        help="The split manifest (softprop-data split).",
-    )
-
-
 def _device_option() -> Callable[[Command], Command]:
     return click.option("--device", default="auto", show_default=True, help="auto (CUDA when present), cpu, cuda:N.")
 
 
+def _model_option() -> Callable[[Command], Command]:
+    return click.option(
+        "--model",
+        type=click.Choice(["deepsoro", "foldingnet"]),
+        default="deepsoro",
+        show_default=True,
+        help="deepsoro: the improved decoder p = f(l(g) + c); foldingnet: the original, for comparison.",
+    )
+
+
 def _training_options(function: Command) -> Command:
     options = [
-        click.option("--epochs", type=click.IntRange(min=1), default=20, show_default=True, help="Epochs at most."),
+        count_option("--epochs", default=20, help="Epochs at most."),
         click.option(
             "--budget",
+            "budget_minutes",
             type=click.FloatRange(min=0, min_open=True),
             default=None,
             help="Stop training after this many minutes (per run).",
         ),
-        click.option(
-            "--batch-size", type=click.IntRange(min=1), default=16, show_default=True, help="Frames per training step."
-        ),
+        count_option("--batch-size", default=16, help="Frames per training step."),
         click.option(
             "--lr",
+            "learning_rate",
             type=click.FloatRange(min=0, min_open=True),
             default=1e-4,
             show_default=True,
             help="Adam learning rate.",
         ),
-        click.option(
-            "--points",
-            "train_points",
-            type=click.IntRange(min=1),
-            default=1024,
-            show_default=True,
-            help="Training points per view (prototype and ground-truth samples).",
-        ),
+        count_option("--points", default=1024, help="Training points per view (prototype and ground-truth samples)."),
         click.option(
             "--prototype",
             type=click.Choice(["grid", "half-cylinder", "body"]),
@@ -76,42 +85,27 @@ def _training_options(function: Command) -> Command:
             show_default=True,
             help="What the decoders fold: the paper's planar grid, a half cylinder, or the dataset's /body.",
         ),
-        click.option(
-            "--seed", type=int, default=0, show_default=True, help="Seeds the weights, shuffling and point samples."
-        ),
-        click.option("--workers", type=click.IntRange(min=0), default=0, show_default=True, help="DataLoader workers."),
+        seed_option("Seeds the weights, shuffling and point samples.", minimum=None),
+        workers_option("DataLoader workers.", default=0, minimum=0),
     ]
     for option in reversed(options):
         function = option(function)
     return function
 
 
-def _train_config(**values: Any) -> Any:
+def _train_config(image_res: int = 64, latent: int = 512, **values: Any) -> TrainConfig:
+    """The training options, named as ``TrainConfig``'s fields, and the square image side."""
     from softprop_data.models.train import TrainConfig
 
-    return TrainConfig(
-        model=values["model"],
-        epochs=values["epochs"],
-        batch_size=values["batch_size"],
-        learning_rate=values["lr"],
-        image_size=(values["image_res"], values["image_res"]),
-        latent=values["latent"],
-        project=values["latent"] != 512,
-        points=values["train_points"],
-        prototype=values["prototype"],
-        seed=values["seed"],
-        workers=values["workers"],
-        device=values["device"],
-        budget_minutes=values["budget"],
-    )
+    return TrainConfig(image_size=(image_res, image_res), latent=latent, **values)
 
 
-def _loss_bar() -> Any:
+def _loss_bar() -> Callable[[Progress], None]:
     from tqdm import tqdm
 
     bar = tqdm(desc="train", unit="step", disable=None, leave=False, dynamic_ncols=True)
 
-    def update(state: Any) -> None:
+    def update(state: Progress) -> None:
         if state.step == 1:
             bar.reset(total=state.steps)
             bar.set_description(f"epoch {state.epoch}/{state.epochs}")
@@ -122,22 +116,16 @@ def _loss_bar() -> Any:
 
 
 @click.command()
-@click.argument("dataset", type=_DATASET)
-@_split_option()
-@click.option(
-    "--model",
-    type=click.Choice(["deepsoro", "foldingnet"]),
-    default="deepsoro",
-    show_default=True,
-    help="deepsoro: the improved decoder p = f(l(g) + c); foldingnet: the original, for comparison.",
-)
-@click.option("-o", "--output", type=click.Path(file_okay=False, path_type=Path), required=True, help="Run folder.")
+@click.argument("dataset", type=INPUT_FILE)
+@split_option()
+@_model_option()
+@output_option("Run folder.", _FOLDER)
 @click.option("--image-res", type=click.IntRange(min=16), default=64, show_default=True, help="Square image side.")
-@click.option("--latent", type=click.IntRange(min=1), default=512, show_default=True, help="Latent size K.")
+@count_option("--latent", default=512, help="Latent size K.")
 @_training_options
 @_device_option()
 @click.option("--resume", is_flag=True, help="Continue the run in OUTPUT from its last checkpoint.")
-@click.option("--json", "as_json", is_flag=True, help="Print the run description as JSON.")
+@json_option("Print the run description as JSON.")
 def train(dataset: Path, split_path: Path, output: Path, resume: bool, as_json: bool, **values: Any) -> None:
     """Train a reference network on the split's train part (Adam, lr 1e-4, batch 16, as the paper).
 
@@ -156,23 +144,21 @@ def train(dataset: Path, split_path: Path, output: Path, resume: bool, as_json: 
             f"  epoch {record['epoch']:>3}: train {record['train_loss']:.4f}, val {record['val_loss']:.4f} "
             f"({record['steps']} steps, {record['seconds']:.0f} s{budget})"
         )
-    parameters = run["parameters"]
+    best = run["best"]
     click.echo(
-        f"{output}: {run['model']['model']}, {parameters['total']:,} weights "
-        f"(KNN would store {run['knn_stored_floats']:,} floats); best epoch {run['best']['epoch']}"
+        f"{output}: {run['model']['model']}, {run['parameters']['total']:,} weights "
+        f"(KNN would store {run['knn_stored_floats']:,} floats); best epoch {best['epoch'] if best else None}"
     )
 
 
 @click.command()
 @click.argument("run", type=_RUN)
-@click.argument("dataset", type=_DATASET)
-@_split_option()
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Submission.")
-@click.option("--part", default="test", show_default=True, help="The split part to predict.")
-@click.option("--points", type=click.IntRange(min=1), default=10_000, show_default=True, help="Points per view.")
-@click.option(
-    "--batch-size", type=click.IntRange(min=1), default=16, show_default=True, help="Frames per forward pass."
-)
+@click.argument("dataset", type=INPUT_FILE)
+@split_option()
+@output_option("Submission.", NEW_FILE)
+@part_option("The split part to predict.")
+@count_option("--points", default=10_000, help="Points per view.")
+@count_option("--batch-size", default=16, help="Frames per forward pass.")
 @click.option(
     "--checkpoint",
     type=click.Choice(["best", "last"]),
@@ -181,8 +167,8 @@ def train(dataset: Path, split_path: Path, output: Path, resume: bool, as_json: 
     help="best: the lowest validation loss; last: the final epoch.",
 )
 @_device_option()
-@click.option("--overwrite", is_flag=True, help="Replace OUTPUT if it exists.")
-@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
+@overwrite_option()
+@json_option("Print what was written as JSON.")
 def predict(
     run: Path,
     dataset: Path,
@@ -199,8 +185,6 @@ def predict(
     """Predict every frame of a split part with RUN's network; write a submission `score` accepts."""
     from softprop_data.models.predict import predict as predict_run
 
-    if output.exists() and not overwrite:
-        raise click.UsageError(f"{output} already exists; pass --overwrite to replace it")
     summary = predict_run(
         run,
         dataset,
@@ -211,14 +195,15 @@ def predict(
         batch_size=batch_size,
         device=device,
         which=checkpoint,
+        overwrite=overwrite,
         progress=progress("predict", None),
     )
     if as_json:
-        print_json(summary)
+        print_json(summary.to_dict())
         return
     click.echo(
-        f"{output}: {summary['method']} predictions for {summary['frames']} frames, {points} points per view, "
-        f"{summary['runtime_ms_per_frame']:.2f} ms/frame on {summary['hardware']}"
+        f"{output}: {summary.method} predictions for {summary.frames} frames, {points} points per view, "
+        f"{summary.runtime_ms_per_frame:.2f} ms/frame on {summary.hardware}"
     )
 
 
@@ -233,56 +218,36 @@ def predict(
 )
 @_device_option()
 @click.option("--seconds", type=click.FloatRange(min=0.1), default=1.0, show_default=True, help="Timing per size.")
-@click.option("--json", "as_json", is_flag=True, help="Print the rows and the memory figures as JSON.")
+@json_option("Print the rows and the memory figures as JSON.")
 def bench(run: Path, sizes: str, device: str, seconds: float, as_json: bool) -> None:
     """Time RUN's network at batch 1 like the paper's Table II: Hz against decoded points."""
-    from softprop_data.models.bench import bench_network
-    from softprop_data.models.checkpoint import load_network
-    from softprop_data.models.predict import hardware_name
-    from softprop_data.models.train import pick_device
+    from softprop_data.models.bench import bench_run
 
-    network, description, body = load_network(run)
-    torch_device = pick_device(device)
-    rows = bench_network(network, _int_list(sizes, "--points"), torch_device, body=body, min_seconds=seconds)
-    memory = {"weights": description["parameters"]["total"], "knn_stored_floats": description.get("knn_stored_floats")}
+    report = bench_run(run, _int_list(sizes, "--points"), device, min_seconds=seconds)
     if as_json:
-        print_json({"hardware": hardware_name(torch_device), "rows": [row.to_dict() for row in rows], **memory})
+        print_json(report.to_dict())
         return
-    click.echo(
-        f"{run}: {network.config.model}, batch 1, {len(network.config.views)} view(s), {hardware_name(torch_device)}"
-    )
+    click.echo(f"{run}: {report.model}, batch 1, {report.views} view(s), {report.hardware}")
     click.echo(f"  {'points':>8}{'Hz':>10}{'ms/frame':>11}{'plain ms':>11}{'speed-up':>10}")
-    for row in rows:
+    for row in report.rows:
         plain = "" if row.plain_ms_per_frame is None else f"{row.plain_ms_per_frame:>11.2f}{row.speedup:>9.2f}x"
         click.echo(f"  {row.points:>8}{row.hz:>10.1f}{row.ms_per_frame:>11.2f}{plain}")
-    knn = memory["knn_stored_floats"]
-    click.echo(f"  memory: {memory['weights']:,} weights" + (f" against KNN's {knn:,} stored floats" if knn else ""))
+    knn = report.knn_stored_floats
+    click.echo(f"  memory: {report.weights:,} weights" + (f" against KNN's {knn:,} stored floats" if knn else ""))
 
 
 @click.command()
-@click.argument("dataset", type=_DATASET)
-@_split_option()
-@click.option("-o", "--output", type=click.Path(file_okay=False, path_type=Path), required=True, help="Folder.")
+@click.argument("dataset", type=INPUT_FILE)
+@split_option()
+@output_option("Folder.", _FOLDER)
 @click.option("--image-res", "resolutions", default="16,32,64", show_default=True, help="Square sides to try.")
 @click.option("--latent", "latents", default="32,64,128,256,512", show_default=True, help="Latent sizes to try.")
-@click.option(
-    "--model",
-    type=click.Choice(["deepsoro", "foldingnet"]),
-    default="deepsoro",
-    show_default=True,
-    help="deepsoro: the improved decoder p = f(l(g) + c); foldingnet: the original, for comparison.",
-)
+@_model_option()
 @_training_options
 @_device_option()
-@click.option("--part", default="test", show_default=True, help="The split part to score.")
-@click.option(
-    "--predict-points",
-    type=click.IntRange(min=1),
-    default=10_000,
-    show_default=True,
-    help="Points per view decoded for scoring each setting.",
-)
-@click.option("--json", "as_json", is_flag=True, help="Print the rows as JSON.")
+@part_option("The split part to score.")
+@count_option("--predict-points", default=10_000, help="Points per view decoded for scoring each setting.")
+@json_option("Print the rows as JSON.")
 def ablate(
     dataset: Path,
     split_path: Path,
@@ -300,7 +265,7 @@ def ablate(
     """
     from softprop_data.models.ablate import ablate as run_ablation
 
-    base = _train_config(image_res=64, latent=512, **values)
+    base = _train_config(**values)
     rows = run_ablation(
         dataset,
         split_path,

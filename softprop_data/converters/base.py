@@ -2,21 +2,22 @@
 
 A reader knows its recording format and nothing of HDF5. It turns each message into a
 ``softprop_data.records.messages`` record whose ``stream`` is the topic it came from, with lengths
-converted to millimetres. The conversion pipeline (``softprop_data.converters.pipeline``) maps
-topics to cameras and views with the mapping file, synchronises, and writes.
+converted to millimetres. The conversion (``softprop_data.converters.pipeline``) maps topics to
+cameras and views with the mapping file, synchronises, assembles frames and writes.
 """
 
 from __future__ import annotations
 
 import hashlib
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Collection, Iterator
+from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Literal
 
-from softprop_data.records.messages import Message
+from softprop_data.errors import ConversionError
+from softprop_data.records.messages import CameraInfo, CameraInfoMessage, Message
 
 __all__ = ["BadMessage", "OnError", "ReaderOptions", "SourceReader", "TopicInfo", "sha256_of_paths"]
 
@@ -90,6 +91,27 @@ class SourceReader(ABC):
         Raises ``ConversionError`` naming the file and topic for anything it cannot decode,
         unless ``options.on_error == "skip"``, where the message is reported and left out.
         """
+
+    def first_camera_infos(self, topics: Collection[str]) -> dict[str, CameraInfo]:
+        """The first camera info on each topic, reading only as far as it takes to find them all."""
+        infos: dict[str, CameraInfo] = {}
+        for message in self.messages(sorted(topics)):
+            if isinstance(message, CameraInfoMessage) and message.stream not in infos:
+                infos[message.stream] = message.info
+                if len(infos) == len(set(topics)):
+                    break
+        return infos
+
+    def check_known(
+        self, wanted: Collection[str], known: Sequence[str], *, noun: str, where: str, none: str, hint: str = ""
+    ) -> None:
+        """Refuse topics the recording does not hold: ``{path}: no {noun} 'a', 'b' in {where}; it has ...``."""
+        missing = [topic for topic in wanted if topic not in known]
+        if missing:
+            raise ConversionError(
+                f"{self.path}: no {noun} {', '.join(map(repr, missing))} in {where}; it has "
+                f"{', '.join(known) or none}; fix the mapping's topics{hint}"
+            )
 
     def sha256(self) -> str:
         """sha256 over the recording's files (names and bytes), for the dataset's ``source_sha256``."""

@@ -27,7 +27,6 @@ from softprop_data.capture.mapping import (
     BodyPoseMapping,
     CameraMapping,
     CaptureMapping,
-    RegistrationMapping,
     SessionMapping,
     SourceMapping,
     StreamMapping,
@@ -35,8 +34,9 @@ from softprop_data.capture.mapping import (
     default_sync,
 )
 from softprop_data.converters.base import BadMessage, ReaderOptions, SourceReader, TopicInfo, sha256_of_paths
-from softprop_data.converters.raw import read_pcd
+from softprop_data.converters.raw_files import read_pcd
 from softprop_data.errors import ConversionError
+from softprop_data.records.dataset import Registration
 from softprop_data.records.messages import (
     CameraInfo,
     CameraInfoMessage,
@@ -47,7 +47,7 @@ from softprop_data.records.messages import (
     StreamKind,
 )
 
-__all__ = ["DEFAULT_PERIOD_S", "DeepSoRoReader", "default_mapping"]
+__all__ = ["DEFAULT_PERIOD_S", "DeepSoRoReader", "default_mapping", "is_deepsoro_folder", "nominal_intrinsics"]
 
 DEFAULT_PERIOD_S = 1 / 30
 _MM_PER_M = 1000.0
@@ -56,6 +56,11 @@ _PARTS = {  # what each frame needs: its file name pattern below the folder
     "cloud": ("ex", re.compile(r"(\d+)_downsample\.pcd"), "ex/{}_downsample.pcd"),
     "pose": ("ex", re.compile(r"pose_(\d+)\.npy"), "ex/pose_{}.npy"),
 }
+
+
+def is_deepsoro_folder(path: Path) -> bool:
+    """A legacy DeepSoRo folder: ``in/`` and ``ex/`` side by side."""
+    return path.is_dir() and (path / "in").is_dir() and (path / "ex").is_dir()
 
 
 @dataclass(frozen=True)
@@ -167,12 +172,8 @@ class DeepSoRoReader(SourceReader):
     def messages(self, topics: Collection[str]) -> Iterator[Message]:
         """Per frame, in index order: the camera images, then the cloud and the pose (calibration first)."""
         names = [stream.name for stream in self._all]
-        missing = [topic for topic in topics if topic not in names]
-        if missing:
-            raise ConversionError(
-                f"{self.path}: no stream {', '.join(map(repr, missing))} in the DeepSoRo folder; it has "
-                f"{', '.join(names)}; fix the mapping's topics (camera info needs the reader's intrinsics)"
-            )
+        hint = " (camera info needs the reader's intrinsics)"
+        self.check_known(topics, names, noun="stream", where="the DeepSoRo folder", none="", hint=hint)
         wanted = [stream for stream in self._all if stream.name in topics]
         return self._messages(wanted, self._frames(report=True))
 
@@ -311,7 +312,7 @@ def default_mapping(
                 depth="",
                 camera_info=f"{view}/camera_info",
                 T_world_view=identity,
-                registration=RegistrationMapping("identity"),
+                registration=Registration("identity"),
                 cloud=f"{view}/cloud",
                 frame_id=view,
             ),
@@ -320,3 +321,18 @@ def default_mapping(
         sync=default_sync(mapped_cameras, streams),
         streams=streams,
     )
+
+
+def nominal_intrinsics(folder: Path, mapping: CaptureMapping) -> dict[str, CameraInfo]:
+    """Legacy folders carry no calibration: nominal pinholes (90 degrees inside, Kinect v1 outside)."""
+    first = next(iter(sorted((folder / "in").glob("*.npy"))), None)
+    if first is None:
+        raise ConversionError(f"{folder}/in: no .npy images; a legacy DeepSoRo folder holds in/0.npy, in/1.npy, ...")
+    shape = np.load(first, mmap_mode="r", allow_pickle=False).shape
+    height, width = (shape[1], shape[2]) if len(shape) == 3 and shape[0] == 15 else (shape[0], shape[1])
+    focal = width / 2.0  # tan(45 degrees) = 1
+    inside = np.array([[focal, 0.0, (width - 1) / 2.0], [0.0, focal, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+    kinect = np.array([[525.0, 0.0, 319.5], [0.0, 525.0, 239.5], [0.0, 0.0, 1.0]])
+    infos = {camera.name: CameraInfo(int(width), int(height), inside) for camera in mapping.cameras}
+    infos.update({view.name: CameraInfo(640, 480, kinect) for view in mapping.views})
+    return infos

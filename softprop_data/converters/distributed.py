@@ -1,52 +1,50 @@
 """Conversion on a scheduler: with Dask, one session per task into a shard file, then one merged dataset.
 
 Each task converts one recording with the ordinary pipeline into a one-session shard, in a hidden
-folder beside the destination, and hashes the recording. The client then checks that the shards'
-calibrations agree, copies their session groups (an HDF5 object copy: stored chunks as they are)
-into a copy of the first shard, sets the normalization fitted to every shard's points and the
-source hash of all recordings, re-hashes the content into the fingerprint, sets ``complete`` last
-and renames the file onto the destination. The result equals a single-process conversion of the
-same sources (sessions, stored bytes, normalization, source hash and fingerprint); only
+folder beside the destination, and hashes the recording and bounds its points. The client then
+checks that the shards' calibrations agree, fits the normalization to every shard's points and
+has ``format.merge`` copy the shards' sessions into one dataset with the source hash of all
+recordings and a fresh fingerprint. The result equals a single-process conversion of the same
+sources (sessions, stored bytes, normalization, source hash and fingerprint); only
 ``created_utc`` differs. The shard folder is removed whatever happens.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import os
 import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import h5py
 import numpy as np
 
-from softprop_data._atomic import temporary_sibling
+from softprop_data._atomic import refuse_existing, temporary_sibling
 from softprop_data.capture.registration import normalization_for
 from softprop_data.converters.base import sha256_of_paths
-from softprop_data.converters.pipeline import (
-    MAPPING_FILE,
-    ConversionResult,
-    ConvertOptions,
-    SessionPlan,
-    convert,
-    plan_conversion,
-)
+from softprop_data.converters.pipeline import ConversionResult, convert
+from softprop_data.converters.plan import ConversionPlan, ConvertOptions, SessionPlan, plan_conversion
 from softprop_data.errors import ConversionError, RecordError
-from softprop_data.format.fingerprint import fingerprint_of_file
-from softprop_data.format.reader import attribute_list, open_dataset
-from softprop_data.format.writer import HDF5_LIBVER
-from softprop_data.records.dataset import ExternalView, InternalCamera
+from softprop_data.format.merge import PointBounds, merge_shards, stored_bounds
+from softprop_data.format.reader import open_dataset
+from softprop_data.records.dataset import ExternalView, InternalCamera, Normalization
 from softprop_data.scheduler import Scheduler, dask_client, parse_scheduler, run_tasks
 
-__all__ = ["ShardResult", "convert_shard", "convert_sources"]
+__all__ = ["ShardJob", "ShardResult", "convert_shard", "convert_sources"]
 
-_BLOCK_ROWS = 1 << 20
 STOP_FILE = "stop"  # in the shard folder once a task failed: the tasks yet to start return at once
-_STRING = h5py.string_dtype("utf-8")
-Bounds = tuple[list[float], list[float]]
+
+
+@dataclass(frozen=True)
+class ShardJob:
+    """One conversion task: the sources and mapping as ``convert`` takes them, the recording, the shard."""
+
+    sources: tuple[str, ...]
+    mapping: str | None
+    recording: str  # the one recording the shard holds, hashed for the dataset's source hash
+    options: ConvertOptions
+    shard: str
 
 
 @dataclass(frozen=True)
@@ -57,7 +55,7 @@ class ShardResult:
     result: ConversionResult
     lines: tuple[str, ...]  # what the pipeline would have echoed for the session
     recording_sha256: str
-    bounds: Bounds | None  # (low, high) over every stored point; None when no view has a point
+    bounds: PointBounds | None  # over every stored point; None when no view has a point
 
 
 def convert_sources(
@@ -68,33 +66,42 @@ def convert_sources(
     workers: int = 2,
     mapping_path: str | os.PathLike[str] | None = None,
     options: ConvertOptions | None = None,
+    overwrite: bool = False,
     progress: Callable[[int], None] | None = None,
     echo: Callable[[str], None] | None = None,
 ) -> ConversionResult:
     """:func:`~softprop_data.converters.convert` on ``scheduler``: ``local`` is that function as it is."""
     chosen = parse_scheduler(scheduler)
     if chosen.kind == "local":
-        return convert(sources, output, mapping_path=mapping_path, options=options, progress=progress, echo=echo)
+        return convert(
+            sources,
+            output,
+            mapping_path=mapping_path,
+            options=options,
+            overwrite=overwrite,
+            progress=progress,
+            echo=echo,
+        )
+    destination = Path(output).absolute()
+    refuse_existing(Path(output), overwrite)
     options = options or ConvertOptions()
     paths = [Path(source).absolute() for source in sources]
     given_mapping = None if mapping_path is None else Path(mapping_path).absolute()
-    destination = Path(output).absolute()
-    _, folder, plans = plan_conversion(paths, given_mapping)
-    _check_plans(plans, options, destination)
-    mapping_file = given_mapping or folder / MAPPING_FILE
+    plan = plan_conversion(paths, given_mapping, options)
+    _check_unique_sessions(plan.sessions, destination)
     destination.parent.mkdir(parents=True, exist_ok=True)
     # named like every temporary sibling, so that a later write to the destination clears it if this run is killed
     shards = temporary_sibling(destination)
     shards.mkdir()
     try:
-        tasks = _tasks(paths, given_mapping, mapping_file, plans, options, shards)
+        jobs = [(job,) for job in _jobs(paths, given_mapping, plan, options, shards)]
         with dask_client(chosen, workers) as client:
             stop = (shards / STOP_FILE).touch
-            results = run_tasks(client, "convert", convert_shard, tasks, _frames_done(progress), stop)
+            results = run_tasks(client, "convert", convert_shard, jobs, _frames_done(progress), stop)
         if echo is not None:
             for line in (line for shard in results for line in shard.lines):
                 echo(line)
-        merged = _merge(results, plans, options, _source_sha256(mapping_file, results), destination)
+        merged = _merge(results, plan, options, destination, overwrite)
         return dataclasses.replace(merged, path=Path(output))
     finally:
         shutil.rmtree(shards, ignore_errors=True)
@@ -107,85 +114,55 @@ def _frames_done(progress: Callable[[int], None] | None) -> Callable[[ShardResul
     return lambda shard: advance(shard.result.frames)
 
 
-def _check_plans(plans: Sequence[SessionPlan], options: ConvertOptions, destination: Path) -> None:
-    """What the pipeline would refuse part-way, refused before any work."""
-    if options.session_id is not None and len(plans) != 1:
-        raise ConversionError(f"--session-id names one session, but {len(plans)} recordings were given; drop it")
+def _check_unique_sessions(sessions: Sequence[SessionPlan], destination: Path) -> None:
+    """What the writer would refuse part-way, refused before any work."""
     seen: set[str] = set()
-    for plan in plans:
-        if plan.session.id in seen:
+    for session in sessions:
+        if session.info.id in seen:
             raise RecordError(
-                f"{destination}: session {plan.session.id!r} was already written; give each session a new id"
+                f"{destination}: session {session.info.id!r} was already written; give each session a new id"
             )
-        seen.add(plan.session.id)
+        seen.add(session.info.id)
 
 
-def _tasks(
-    paths: Sequence[Path],
-    given_mapping: Path | None,
-    mapping_file: Path,
-    plans: Sequence[SessionPlan],
-    options: ConvertOptions,
-    shards: Path,
-) -> list[tuple[object, ...]]:
-    """One task per session. A lone session converts from the sources as given (an export folder, a
+def _jobs(
+    paths: Sequence[Path], given_mapping: Path | None, plan: ConversionPlan, options: ConvertOptions, shards: Path
+) -> list[ShardJob]:
+    """One job per session. A lone session converts from the sources as given (an export folder, a
     legacy folder), several from their own recording and the mapping that names them."""
     # the normalization is fitted over every shard at the merge, not per shard
     shard_options = dataclasses.replace(options, normalization="mapping")
-    if len(plans) == 1:
+    if len(plan.sessions) == 1:
         mapping = None if given_mapping is None else str(given_mapping)
-        return [([str(path) for path in paths], mapping, str(plans[0].path), shard_options, str(shards / "00000.h5"))]
+        recording = str(plan.sessions[0].path)
+        return [ShardJob(tuple(map(str, paths)), mapping, recording, shard_options, str(shards / "00000.h5"))]
     return [
-        ([str(plan.path)], str(mapping_file), str(plan.path), shard_options, str(shards / f"{index:05d}.h5"))
-        for index, plan in enumerate(plans)
+        ShardJob(
+            (str(session.path),),
+            str(plan.mapping_file),
+            str(session.path),
+            shard_options,
+            str(shards / f"{index:05d}.h5"),
+        )
+        for index, session in enumerate(plan.sessions)
     ]
 
 
-def convert_shard(
-    sources: list[str], mapping: str | None, recording: str, options: ConvertOptions, shard: str
-) -> ShardResult:
-    """The task: convert one session into the dataset ``shard``, hash its recording, bound its points."""
-    if (Path(shard).parent / STOP_FILE).exists():
-        raise ConversionError(f"{recording}: not converted, because the conversion of another session failed")
+def convert_shard(job: ShardJob) -> ShardResult:
+    """The task: convert one session into the dataset ``job.shard``, hash its recording, bound its points."""
+    if (Path(job.shard).parent / STOP_FILE).exists():
+        raise ConversionError(f"{job.recording}: not converted, because the conversion of another session failed")
     lines: list[str] = []
-    result = convert(sources, shard, mapping_path=mapping, options=options, echo=lines.append)
+    result = convert(job.sources, job.shard, mapping_path=job.mapping, options=job.options, echo=lines.append)
     return ShardResult(
-        str(result.path), result, tuple(lines), sha256_of_paths([Path(recording)]), _stored_bounds(result.path)
+        str(result.path), result, tuple(lines), sha256_of_paths([Path(job.recording)]), stored_bounds(result.path)
     )
 
 
-def _stored_bounds(path: Path) -> Bounds | None:
-    """The bounding box of every finite stored point, as the pipeline's data normalization sees them."""
-    low, high = np.full(3, np.inf), np.full(3, -np.inf)
-    with h5py.File(path, "r") as file:
-        for session in file["sessions"].values():
-            for view in session["clouds"].values():
-                points = view["points"]
-                for start in range(0, points.shape[0], _BLOCK_ROWS):
-                    block = np.asarray(points[start : start + _BLOCK_ROWS], dtype=np.float64)
-                    block = block[np.all(np.isfinite(block), axis=1)]
-                    if len(block):
-                        low, high = np.minimum(low, block.min(axis=0)), np.maximum(high, block.max(axis=0))
-    if not np.all(np.isfinite(low)):
-        return None
-    return low.tolist(), high.tolist()
-
-
-def _source_sha256(mapping_file: Path, shards: Sequence[ShardResult]) -> str:
-    """The pipeline's source hash (the mapping's bytes, then each recording's hash in session order),
-    from the hashes the tasks made."""
-    digest = hashlib.sha256()
-    if mapping_file.is_file():
-        digest.update(mapping_file.read_bytes())
-    for shard in shards:
-        digest.update(shard.recording_sha256.encode("ascii"))
-    return digest.hexdigest()
-
-
-def _check_calibrations(shards: Sequence[ShardResult], plans: Sequence[SessionPlan]) -> None:
+def _check_calibrations(shards: Sequence[ShardResult], sessions: Sequence[SessionPlan]) -> None:
     with open_dataset(shards[0].path) as first:
         cameras, views = first.cameras, first.views
-    for shard, plan in zip(shards[1:], plans[1:], strict=True):
+    for shard, session in zip(shards[1:], sessions[1:], strict=True):
         with open_dataset(shard.path) as other:
             pairs: list[tuple[InternalCamera | ExternalView | None, InternalCamera | ExternalView]]
             pairs = [(cameras.get(name), camera) for name, camera in other.cameras.items()]
@@ -199,50 +176,28 @@ def _check_calibrations(shards: Sequence[ShardResult], plans: Sequence[SessionPl
                 or not np.allclose(ours.intrinsics, theirs.intrinsics)
             ):
                 raise ConversionError(
-                    f"{plan.path}: calibration of {theirs.name} differs from the first session's; "
+                    f"{session.path}: calibration of {theirs.name} differs from the first session's; "
                     "convert the sessions separately"
                 )
 
 
 def _merge(
-    shards: Sequence[ShardResult],
-    plans: Sequence[SessionPlan],
-    options: ConvertOptions,
-    source_sha256: str,
-    destination: Path,
+    shards: Sequence[ShardResult], plan: ConversionPlan, options: ConvertOptions, destination: Path, overwrite: bool
 ) -> ConversionResult:
-    """The shards as one dataset at ``destination``, written beside it and renamed when complete."""
-    _check_calibrations(shards, plans)
-    temporary = temporary_sibling(destination)
-    try:
-        shutil.copyfile(shards[0].path, temporary)
-        with h5py.File(temporary, "r+", libver=HDF5_LIBVER) as file:
-            file.attrs["complete"] = False
-            order = _copy_sessions(file, shards)
-            bounds = [np.array(shard.bounds) for shard in shards if shard.bounds is not None]
-            if options.normalization == "data" and bounds:
-                center, scale = normalization_for(bounds)
-                file["normalization/center"][...] = center
-                file["normalization/scale"][()] = float(scale)
-            file.attrs["source_sha256"] = source_sha256
-            cameras = attribute_list(file["cameras/internal"].attrs["order"])
-            views = attribute_list(file["cameras/external"].attrs["order"])
-            fingerprint = fingerprint_of_file(file, cameras, views, order)
-            file.attrs["fingerprint"] = fingerprint
-            file.flush()
-            file.attrs["complete"] = True
-        with open(temporary, "rb") as handle:
-            os.fsync(handle.fileno())
-        os.replace(temporary, destination)
-    except OSError as error:
-        temporary.unlink(missing_ok=True)
-        raise ConversionError(
-            f"{destination}: the merged dataset could not be written beside it ({error}); free space or choose "
-            "another path, then rerun"
-        ) from error
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
+    """The shards as one dataset at ``destination``, with the normalization fitted to all their points."""
+    _check_calibrations(shards, plan.sessions)
+    normalization = None
+    bounds = [np.array(shard.bounds) for shard in shards if shard.bounds is not None]
+    if options.normalization == "data" and bounds:
+        center, scale = normalization_for(bounds)
+        normalization = Normalization(center, scale)
+    fingerprint = merge_shards(
+        [shard.path for shard in shards],
+        destination,
+        source_sha256=plan.source_sha256(shard.recording_sha256 for shard in shards),
+        normalization=normalization,
+        overwrite=overwrite,
+    )
     return ConversionResult(
         destination,
         fingerprint,
@@ -250,15 +205,3 @@ def _merge(
         {name: report for shard in shards for name, report in shard.result.reports.items()},
         tuple(bad for shard in shards for bad in shard.result.bad_messages),
     )
-
-
-def _copy_sessions(file: h5py.File, shards: Sequence[ShardResult]) -> list[str]:
-    """Copy every later shard's sessions into ``file`` (the first shard's copy); the session order."""
-    order = attribute_list(file["sessions"].attrs["order"])
-    for shard in shards[1:]:
-        with h5py.File(shard.path, "r") as source:
-            for session in attribute_list(source["sessions"].attrs["order"]):
-                source.copy(source[f"sessions/{session}"], file["sessions"], name=session)
-                order.append(session)
-    file["sessions"].attrs["order"] = np.array(order, dtype=_STRING)
-    return order

@@ -1,4 +1,4 @@
-"""``convert --inspect``: what a recording holds, and a starter mapping file guessed from it."""
+"""``convert --inspect``: what a recording (or each recording of an export folder) holds, and a starter mapping."""
 
 from __future__ import annotations
 
@@ -17,18 +17,29 @@ from softprop_data.capture.mapping import (
     CameraMapping,
     CaptureMapping,
     LengthUnit,
-    RegistrationMapping,
     SessionMapping,
     SourceKind,
     SourceMapping,
     Storage,
     SyncMapping,
     ViewMapping,
-    mapping_text,
 )
-from softprop_data.converters.base import SourceReader, TopicInfo, sha256_of_paths
+from softprop_data.capture.mapping_reader import read_mapping
+from softprop_data.capture.mapping_writer import mapping_text
+from softprop_data.converters.base import TopicInfo, sha256_of_paths
+from softprop_data.converters.plan import MAPPING_FILE, is_export_folder
+from softprop_data.converters.sources import detect_kind, open_reader
+from softprop_data.records.dataset import Registration
 
-__all__ = ["SourceInspection", "inspect_export", "inspect_source", "starter_mapping", "starter_mapping_text"]
+__all__ = [
+    "ExportInspection",
+    "SourceInspection",
+    "inspect_export",
+    "inspect_path",
+    "inspect_source",
+    "starter_mapping",
+    "starter_mapping_text",
+]
 
 
 @dataclass(frozen=True)
@@ -118,7 +129,7 @@ def starter_mapping(path: Path, kind: str, topics: Sequence[TopicInfo]) -> Captu
                 depth=depth.topic,
                 camera_info=infos.get(stem, f"{depth.topic}_camera_info"),
                 T_world_view=identity,
-                registration=RegistrationMapping("unknown"),
+                registration=Registration("unknown"),
                 color=color,
             )
         )
@@ -159,29 +170,39 @@ def inspect_source(
     path: str | os.PathLike[str], kind: str | None = None, type_paths: Sequence[Path] = ()
 ) -> SourceInspection:
     """Every topic of the recording at ``path`` with its type, count, rate and span."""
-    from softprop_data.converters import detect_kind, open_reader
-
     source = Path(path)
     kind = kind or detect_kind(source)
-    reader: SourceReader
-    if kind == "lcm" and type_paths:
-        from softprop_data.converters.lcm import LcmLogReader
-
-        reader = LcmLogReader(source, type_paths=type_paths)
-    else:
-        reader = open_reader(source, kind)
-    with reader:
+    with open_reader(source, kind, type_paths=type_paths) as reader:
         topics = tuple(reader.topics())
     return SourceInspection(source, kind, topics)
 
 
-def inspect_export(folder: str | os.PathLike[str]) -> list[SourceInspection]:
-    """Each session recording of an export folder (one holding mapping.toml), inspected."""
-    from softprop_data.capture.mapping import read_mapping
+@dataclass(frozen=True)
+class ExportInspection:
+    """Each session recording of an export folder, inspected, and the folder's mapping file."""
 
-    root = Path(folder)
-    mapping = read_mapping(root / "mapping.toml")
-    return [inspect_source(root / session.recording, mapping.source.kind) for session in mapping.sessions]
+    mapping: Path
+    recordings: tuple[SourceInspection, ...]
+
+    def to_json(self) -> list[dict[str, object]]:
+        return [inspection.to_dict() for inspection in self.recordings]
+
+
+def inspect_export(folder: str | os.PathLike[str]) -> ExportInspection:
+    """Each session recording of an export folder (one holding mapping.toml), inspected."""
+    mapping_file = Path(folder) / MAPPING_FILE
+    mapping = read_mapping(mapping_file)
+    recordings = tuple(
+        inspect_source(Path(folder) / session.recording, mapping.source.kind) for session in mapping.sessions
+    )
+    return ExportInspection(mapping_file, recordings)
+
+
+def inspect_path(path: str | os.PathLike[str], type_paths: Sequence[Path] = ()) -> SourceInspection | ExportInspection:
+    """An export folder's recordings where ``path`` is one, else the one recording at ``path``."""
+    if is_export_folder(Path(path)):
+        return inspect_export(path)
+    return inspect_source(path, type_paths=type_paths)
 
 
 def starter_mapping_text(inspection: SourceInspection) -> str:

@@ -269,12 +269,7 @@ class LcmLogReader(SourceReader):
 
     def _check_channels(self, channels: Collection[str], *, softprop_only: bool) -> None:
         known = self._scan()
-        missing = [channel for channel in channels if channel not in known]
-        if missing:
-            raise ConversionError(
-                f"{self.path}: no channel {', '.join(map(repr, missing))} in the LCM log; it has "
-                f"{', '.join(sorted(known)) or 'no events'}; fix the mapping's topics"
-            )
+        self.check_known(channels, sorted(known), noun="channel", where="the LCM log", none="no events")
         if not softprop_only:
             return
         for channel in channels:

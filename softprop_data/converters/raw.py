@@ -19,28 +19,22 @@ from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
 from pathlib import Path, PurePosixPath
 from typing import Any, Literal, cast, get_args
 
-import cv2
 import numpy as np
-import numpy.typing as npt
 
-from softprop_data._open3d import open3d
-from softprop_data.capture.ply import read_ply
 from softprop_data.converters.base import BadMessage, ReaderOptions, SourceReader, TopicInfo
-from softprop_data.errors import ConversionError, SoftPropError
-from softprop_data.format.imagecodec import MAX_PIXELS, declared_size
+from softprop_data.converters.raw_files import BadFile, read_camera_info, read_cloud, read_depth, read_image
+from softprop_data.errors import ConversionError
 from softprop_data.records.messages import (
-    CameraInfo,
     CameraInfoMessage,
     CloudMessage,
     DepthMessage,
-    EncodedImage,
     ImageMessage,
     Message,
     PoseMessage,
     StreamKind,
 )
 
-__all__ = ["PatternStream", "RawCaptureReader", "RawPattern", "read_pcd"]
+__all__ = ["PatternStream", "RawCaptureReader", "RawPattern"]
 
 TimeFrom = Literal["name", "file", "index"]
 
@@ -112,16 +106,19 @@ class RawPattern:
             streams.insert(0, PatternStream(f"{name}/camera_info", "camera_info", intrinsics, frame_id=name))
         return cls(tuple(streams))
 
+    @classmethod
+    def preset(cls, name: str) -> RawPattern:
+        """A pattern by its ``--raw-pattern`` name: ``rgbd`` (:meth:`rgbd` with its defaults)."""
+        if name == "rgbd":
+            return cls.rgbd()
+        raise ConversionError(f"raw pattern {name!r} is not one softprop-data knows; use rgbd")
+
 
 @dataclass(frozen=True)
 class _Stream:
     name: str
     kind: StreamKind
     folder: Path
-
-
-class _BadFile(ConversionError):
-    """One message that cannot be read (skipped under on_error="skip"); the text names the file."""
 
 
 class RawCaptureReader(SourceReader):
@@ -161,13 +158,7 @@ class RawCaptureReader(SourceReader):
 
     def messages(self, topics: Collection[str]) -> Iterator[Message]:
         """The messages of streams ``topics``, merged across streams in stamp order."""
-        names = self._names()
-        missing = [topic for topic in topics if topic not in names]
-        if missing:
-            raise ConversionError(
-                f"{self.path}: no stream {', '.join(map(repr, missing))} in the raw capture; it has "
-                f"{', '.join(names) or 'no streams'}; fix the mapping's topics"
-            )
+        self.check_known(topics, self._names(), noun="stream", where="the raw capture", none="no streams")
         if self.pattern is not None:
             sources = [self._pattern_messages(stream) for stream in self.pattern.streams if stream.name in topics]
         else:
@@ -211,7 +202,7 @@ class RawCaptureReader(SourceReader):
             try:
                 time_ns = _integer(row.get("time_ns"), where, "time_ns")
                 message = self._index_message(stream, row, time_ns, where)
-            except _BadFile as error:
+            except BadFile as error:
                 self._bad(stream.name, time_ns, str(error), stream.folder / (row.get("file") or ""))
                 continue
             yield message
@@ -225,20 +216,20 @@ class RawCaptureReader(SourceReader):
             return PoseMessage(stream.name, time_ns, parent, child, matrix)
         name = row.get("file") or ""
         if not name or PurePosixPath(name).name != name:
-            raise _BadFile(f"{where}: file {name!r} is not a file name in the stream's folder; fix index.csv")
+            raise BadFile(f"{where}: file {name!r} is not a file name in the stream's folder; fix index.csv")
         path = stream.folder / name
         scale_mm = _number(row.get("depth_scale_mm"), where, "depth_scale_mm") if stream.kind == "depth" else 1.0
         return self._load(stream.name, stream.kind, path, time_ns, row.get("frame_id") or "", scale_mm)
 
     def _load(self, stream: str, kind: StreamKind, path: Path, time_ns: int, frame_id: str, scale: float) -> Message:
         if kind in ("image", "color"):
-            return ImageMessage(stream, time_ns, frame_id, _image(path, stream))
+            return ImageMessage(stream, time_ns, frame_id, read_image(path, stream))
         if kind == "depth":
-            return DepthMessage(stream, time_ns, frame_id, _depth(path, stream), scale)
+            return DepthMessage(stream, time_ns, frame_id, read_depth(path, stream), scale)
         if kind == "camera_info":
-            return CameraInfoMessage(stream, time_ns, frame_id, _camera_info(path, stream))
+            return CameraInfoMessage(stream, time_ns, frame_id, read_camera_info(path, stream))
         if kind == "cloud":
-            points, colors = _cloud(path, stream)
+            points, colors = read_cloud(path, stream)
             return CloudMessage(stream, time_ns, frame_id, points * np.float32(self._scale), colors)
         raise ConversionError(f"{path}: stream {stream!r} of kind {kind!r} has no file format; fix the stream kind")
 
@@ -301,7 +292,7 @@ class RawCaptureReader(SourceReader):
         for time_ns, path in self._pattern_files(stream):
             try:
                 message = self._load(stream.name, stream.kind, path, time_ns, frame_id, stream.depth_scale_mm)
-            except _BadFile as error:
+            except BadFile as error:
                 self._bad(stream.name, time_ns, str(error), path)
                 continue
             yield message
@@ -357,14 +348,14 @@ def _integer(text: str | None, where: str, column: str) -> int:
     try:
         return int(text or "")
     except ValueError:
-        raise _BadFile(f"{where}: {column} {text!r} is not an integer; fix index.csv") from None
+        raise BadFile(f"{where}: {column} {text!r} is not an integer; fix index.csv") from None
 
 
 def _number(text: str | None, where: str, column: str) -> float:
     try:
         return float(text or "")
     except ValueError:
-        raise _BadFile(f"{where}: {column} {text!r} is not a number; fix index.csv") from None
+        raise BadFile(f"{where}: {column} {text!r} is not a number; fix index.csv") from None
 
 
 def _natural(path: Path) -> list[Any]:
@@ -394,83 +385,3 @@ def _period_stamp(number: int, stream: PatternStream) -> int:
     if stream.rate_hz <= 0:
         raise ConversionError(f"stream {stream.name!r}: rate_hz must be positive to stamp files by their order")
     return round(number * 1e9 / stream.rate_hz)
-
-
-# ----------------------------------------------------------------------------------------------- files
-
-
-def _bytes(path: Path, stream: str) -> bytes:
-    try:
-        return path.read_bytes()
-    except OSError as error:
-        raise _BadFile(f"{path}: cannot read the file of stream {stream!r} ({error.strerror}); restore it") from None
-
-
-def _decode(data: bytes, flags: int, path: Path, stream: str, what: str) -> npt.NDArray[Any]:
-    size = declared_size(data)
-    if size is not None and size[0] * size[1] > MAX_PIXELS:
-        raise _BadFile(f"{path}: this {what} of stream {stream!r} declares {size[0]}x{size[1]} pixels; replace it")
-    pixels = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flags) if data else None
-    if pixels is None:
-        raise _BadFile(f"{path}: OpenCV cannot decode this {what} of stream {stream!r}; it is corrupt, replace it")
-    return np.asarray(pixels)
-
-
-def _image(path: Path, stream: str) -> npt.NDArray[np.uint8] | EncodedImage:
-    data = _bytes(path, stream)
-    if path.suffix.lower() in (".jpg", ".jpeg"):
-        if not data.startswith(b"\xff\xd8") or not data.rstrip(b"\0").endswith(b"\xff\xd9"):
-            raise _BadFile(f"{path}: not a whole JPEG file (stream {stream!r}); it is cut or corrupt, replace it")
-        _decode(data, cv2.IMREAD_REDUCED_COLOR_8, path, stream, "JPEG image")
-        return EncodedImage(data, "jpeg")
-    bgr = _decode(data, cv2.IMREAD_COLOR, path, stream, "image")
-    return np.ascontiguousarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
-
-
-def _depth(path: Path, stream: str) -> npt.NDArray[np.uint16]:
-    depth = _decode(_bytes(path, stream), cv2.IMREAD_UNCHANGED, path, stream, "depth image")
-    if depth.dtype != np.uint16 or depth.ndim != 2:
-        raise _BadFile(
-            f"{path}: depth of stream {stream!r} is {depth.dtype} with shape {depth.shape}, not a 16-bit "
-            "single-channel PNG; write depth in uint16 units with depth_scale_mm"
-        )
-    return depth.astype(np.uint16)
-
-
-def _camera_info(path: Path, stream: str) -> CameraInfo:
-    try:
-        calibration = json.loads(_bytes(path, stream).decode("utf-8"))
-        width, height = int(calibration["width"]), int(calibration["height"])
-        if "intrinsic_matrix" in calibration:  # Open3D's PinholeCameraIntrinsic: K column by column
-            intrinsics = np.asarray(calibration["intrinsic_matrix"], dtype=np.float64).reshape(3, 3).T
-            return CameraInfo(width, height, intrinsics, np.zeros(5), "none")
-        intrinsics = np.asarray(calibration["intrinsics"], dtype=np.float64).reshape(3, 3)
-        distortion = np.asarray(calibration.get("distortion", []), dtype=np.float64).reshape(-1)
-        return CameraInfo(width, height, intrinsics, distortion, str(calibration.get("distortion_model", "plumb_bob")))
-    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
-        raise _BadFile(
-            f"{path}: not a camera info JSON of stream {stream!r} ({type(error).__name__}: {error}); it needs width, "
-            "height and intrinsics (3x3 rows) or Open3D's intrinsic_matrix"
-        ) from None
-
-
-def _cloud(path: Path, stream: str) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None]:
-    if path.suffix.lower() == ".pcd":
-        return read_pcd(path, stream)
-    try:
-        ply = read_ply(path)
-    except SoftPropError as error:
-        raise _BadFile(f"{error} (stream {stream!r})") from None
-    return ply.points, ply.colors
-
-
-def read_pcd(path: Path, stream: str) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None]:
-    """Points (in the file's unit) and colours of stream ``stream``'s PCD file, read with open3d."""
-    if not path.is_file():
-        raise _BadFile(f"{path}: no such PCD file (stream {stream!r}); restore it")
-    cloud = open3d().io.read_point_cloud(str(path), format="pcd")
-    points = np.asarray(cloud.points, dtype=np.float32).reshape(-1, 3)
-    if len(points) == 0 and path.stat().st_size > 0:
-        raise _BadFile(f"{path}: open3d read no points from this PCD file (stream {stream!r}); check or replace it")
-    colors = np.round(np.asarray(cloud.colors) * 255).astype(np.uint8) if cloud.has_colors() else None
-    return points, colors

@@ -18,14 +18,17 @@ import numpy.typing as npt
 
 from softprop_data.capture.cleaning import crop_mask
 from softprop_data.capture.depth import check_depth_size, depth_to_points
-from softprop_data.capture.mapping import CaptureMapping, RegistrationMapping, ViewMapping, write_mapping
-from softprop_data.capture.registration import Registration, register_views
+from softprop_data.capture.mapping import CaptureMapping, ViewMapping
+from softprop_data.capture.mapping_writer import write_mapping
+from softprop_data.capture.registration import RegisteredView, register_views
 from softprop_data.converters.base import ReaderOptions, SourceReader
-from softprop_data.converters.pipeline import ConvertOptions, first_camera_infos, open_session_reader, plan_conversion
+from softprop_data.converters.plan import plan_conversion
+from softprop_data.converters.sources import open_session_reader
 from softprop_data.errors import ConversionError
+from softprop_data.records.dataset import Registration
 from softprop_data.records.messages import CameraInfo, DepthMessage
 
-__all__ = ["register_extrinsics"]
+__all__ = ["register_extrinsics", "registrations_to_dict"]
 
 
 def _target_cloud(
@@ -49,7 +52,7 @@ def _target_cloud(
 
 
 def _intrinsics(reader: SourceReader, mapping: CaptureMapping, where: str) -> dict[str, CameraInfo]:
-    infos = first_camera_infos(reader, {view.camera_info for view in mapping.views})
+    infos = reader.first_camera_infos({view.camera_info for view in mapping.views})
     for view in mapping.views:
         if view.camera_info not in infos:
             raise ConversionError(
@@ -68,9 +71,10 @@ def register_extrinsics(
     frames: int = 5,
     max_distance_mm: float = 20.0,
     min_fitness: float = 0.5,
-) -> dict[str, Registration]:
+) -> dict[str, RegisteredView]:
     """Register the views of the target recording ``source``; write the updated mapping to ``output``."""
-    mapping, folder, plans = plan_conversion([Path(source)], None if mapping_path is None else Path(mapping_path))
+    plan = plan_conversion([Path(source)], None if mapping_path is None else Path(mapping_path))
+    mapping = plan.mapping
     if len(mapping.views) < 2:
         raise ConversionError(f"{source}: the mapping has {len(mapping.views)} view; registration needs at least two")
     reference = reference or mapping.views[0].name
@@ -78,10 +82,9 @@ def register_extrinsics(
         raise ConversionError(
             f"{source}: no view {reference!r} to register onto; the mapping has {[v.name for v in mapping.views]}"
         )
-    plan = plans[0]
-    where = str(plan.path)
-    options = ReaderOptions(mapping.source.length_unit)
-    with open_session_reader(plan.path, mapping, options, ConvertOptions()) as reader:
+    recording = plan.sessions[0].path
+    where = str(recording)
+    with open_session_reader(recording, mapping, ReaderOptions(mapping.source.length_unit)) as reader:
         available = {topic.topic for topic in reader.topics()}
         for view in mapping.views:
             for topic in (view.depth, view.camera_info):
@@ -98,15 +101,28 @@ def register_extrinsics(
         dataclasses.replace(
             view,
             T_world_view=found[view.name].T_world_view,
-            registration=RegistrationMapping("icp", found[view.name].fitness, found[view.name].rmse_mm),
+            registration=Registration("icp", found[view.name].fitness, found[view.name].rmse_mm),
         )
         for view in mapping.views
     )
     destination = Path(output)
     destination.parent.mkdir(parents=True, exist_ok=True)
-    moved = _relocated(mapping, folder, destination.parent)
+    moved = _relocated(mapping, plan.folder, destination.parent)
     write_mapping(destination, dataclasses.replace(moved, views=views))
     return found
+
+
+def registrations_to_dict(found: dict[str, RegisteredView]) -> dict[str, dict[str, object]]:
+    """What ``register --json`` prints: per view, its transform, fitness, inlier RMSE and convergence."""
+    return {
+        view: {
+            "T_world_view": result.T_world_view.tolist(),
+            "fitness": result.fitness,
+            "rmse_mm": result.rmse_mm,
+            "converged": result.converged,
+        }
+        for view, result in found.items()
+    }
 
 
 def _relocated(mapping: CaptureMapping, old: Path, new: Path) -> CaptureMapping:

@@ -7,10 +7,10 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from softprop_data._atomic import atomic_destination
+from softprop_data._atomic import atomic_destination, refuse_existing_file
 from softprop_data.figures.errors import FigureError
 
-__all__ = ["FORMATS", "new_figure", "save_figure"]
+__all__ = ["FORMATS", "check_destination", "figure_format", "new_figure", "save_figure"]
 
 FORMATS = ("png", "pdf", "svg")
 
@@ -22,7 +22,13 @@ def new_figure(width_in: float, height_in: float) -> Figure:
     return figure
 
 
-def check_destination(path: Path) -> str:
+def check_destination(path: Path, overwrite: bool) -> str:
+    """The image format of a new figure at ``path``; an existing file is refused unless ``overwrite``."""
+    refuse_existing_file(path, overwrite)
+    return figure_format(path)
+
+
+def figure_format(path: Path) -> str:
     """The image format named by the file's suffix."""
     kind = path.suffix.lower().lstrip(".")
     if kind not in FORMATS:
@@ -32,7 +38,7 @@ def check_destination(path: Path) -> str:
 
 def save_figure(figure: Figure, path: Path, dpi: int = 100) -> Path:
     """Write the figure to ``path`` (its suffix gives the format) through a temporary file."""
-    kind = check_destination(path)
+    kind = figure_format(path)
     with atomic_destination(path) as temporary:
         figure.savefig(temporary, format=kind, dpi=dpi)
     return path

@@ -23,10 +23,14 @@ def plot_bench(
     path: str | os.PathLike[str],
     *,
     title: str = "Prediction rate against predicted points",
+    overwrite: bool = False,
 ) -> Path:
-    """Plot rows ``{"points": int, "hz": float, ...}`` to ``path``, one line per ``device`` (or ``label``)."""
+    """Plot rows ``{"points": int, "hz": float, ...}`` to ``path``, one line per ``device`` (or ``label``).
+
+    An existing ``path`` is refused unless ``overwrite``.
+    """
     destination = Path(path)
-    check_destination(destination)
+    check_destination(destination, overwrite)
     series = _series(table, destination)
     figure = new_figure(7.0, 4.5)
     axis = figure.add_subplot()

@@ -78,10 +78,14 @@ def show_frame(
     *,
     submission: str | os.PathLike[str] | None = None,
     view: str | None = None,
+    overwrite: bool = False,
 ) -> FrameFigure:
-    """Draw frame ``frame_uid`` of the dataset (and a submission's prediction of it) to ``output``."""
+    """Draw frame ``frame_uid`` of the dataset (and a submission's prediction of it) to ``output``.
+
+    An existing ``output`` is refused unless ``overwrite``.
+    """
     destination = Path(output)
-    check_destination(destination)
+    check_destination(destination, overwrite)
     scene = _read_scene(Path(dataset_path), frame_uid, view, None if submission is None else Path(submission))
     # the error panel's axes follow the projected prediction, which can be taller than the image: leave it room
     figure = new_figure(15.0, 10.5)

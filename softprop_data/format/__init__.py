@@ -1,4 +1,4 @@
-"""The softprop HDF5 format: records, writer, reader, validation, migration and the fingerprint."""
+"""The softprop HDF5 format: writer, reader, validation, migration, the fingerprint (and the record types)."""
 
 from __future__ import annotations
 
@@ -6,8 +6,9 @@ from softprop_data.format.info import DatasetSummary, describe
 from softprop_data.format.migrate import Migration, migrate, register_migration
 from softprop_data.format.reader import FrameRef, SoftPropDataset, open_dataset
 from softprop_data.format.schema import load_schema, supported_version
+from softprop_data.format.session_writer import SessionWriter
 from softprop_data.format.validate import Problem, validate
-from softprop_data.format.writer import DatasetWriter, SessionWriter
+from softprop_data.format.writer import DatasetWriter
 from softprop_data.records.dataset import (
     Body,
     BodyPose,

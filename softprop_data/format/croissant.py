@@ -22,8 +22,9 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from softprop_data._atomic import atomic_destination
-from softprop_data.format.reader import SoftPropDataset, attribute_text, open_dataset
+from softprop_data._atomic import atomic_destination, refuse_existing_file
+from softprop_data.format.hdf5 import attribute_text
+from softprop_data.format.reader import SoftPropDataset, open_dataset
 
 __all__ = ["CONFORMS_TO", "CROISSANT_CONTEXT", "CardInfo", "CardResult", "dataset_card", "write_card"]
 
@@ -105,10 +106,15 @@ def write_card(
     info: CardInfo | None = None,
     *,
     progress: Callable[[int], None] | None = None,
+    overwrite: bool = False,
 ) -> CardResult:
-    """Write the Croissant card of ``dataset_path`` to ``output`` (JSON-LD), atomically."""
-    card = dataset_card(dataset_path, info, progress=progress)
+    """Write the Croissant card of ``dataset_path`` to ``output`` (JSON-LD), atomically.
+
+    An existing ``output`` is refused (``OutputExistsError``) unless ``overwrite``; a folder always is.
+    """
     destination = Path(output)
+    refuse_existing_file(destination, overwrite)
+    card = dataset_card(dataset_path, info, progress=progress)
     with atomic_destination(destination) as temporary:
         temporary.write_text(json.dumps(card, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
     missing = tuple(name for name in _RECOMMENDED if name not in card)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from softprop_data._atomic import atomic_destination, temporary_sibling
 from softprop_data.errors import MigrationError, SoftPropError
-from softprop_data.format.reader import attribute_text, open_hdf5
+from softprop_data.format.hdf5 import attribute_text, open_hdf5
 from softprop_data.format.schema import parse_version, supported_version
 from softprop_data.format.versions import version_text
 

@@ -12,11 +12,10 @@ import bisect
 import functools
 import json
 import os
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Concatenate, NamedTuple, ParamSpec, TypeVar
+from typing import Any, NamedTuple
 
 import h5py
 import numpy as np
@@ -24,8 +23,19 @@ import numpy.typing as npt
 
 from softprop_data.errors import DatasetError, IncompleteDatasetError, SchemaError
 from softprop_data.format.fingerprint import StoredImage
+from softprop_data.format.hdf5 import (
+    Members,
+    MissingMember,
+    OutOfRange,
+    attribute_list,
+    attribute_text,
+    damaged,
+    open_hdf5,
+    reading,
+    stored_flag,
+)
 from softprop_data.format.imagecodec import decode_image
-from softprop_data.format.safety import check_rows, read_whole, refuse_unsafe
+from softprop_data.format.safety import check_rows
 from softprop_data.format.versions import check_readable_version
 from softprop_data.records.dataset import (
     Body,
@@ -39,7 +49,7 @@ from softprop_data.records.dataset import (
     ViewCloud,
 )
 
-__all__ = ["FrameRef", "SoftPropDataset", "open_dataset", "open_hdf5"]
+__all__ = ["FrameRef", "SoftPropDataset", "open_dataset"]
 
 
 class FrameRef(NamedTuple):
@@ -50,79 +60,6 @@ class FrameRef(NamedTuple):
     local_index: int
     uid: str
     time_ns: int
-
-
-def open_hdf5(path: Path) -> h5py.File:
-    """Open ``path`` read-only, turning every HDF5 failure into a one-line ``DatasetError``."""
-    if not path.exists():
-        raise DatasetError(f"{path}: no such file; check the path")
-    if path.is_dir():
-        raise DatasetError(f"{path}: is a folder, not a softprop HDF5 file")
-    if not h5py.is_hdf5(path):
-        raise DatasetError(
-            f"{path}: not an HDF5 file; give a softprop .h5 file (convert recordings with softprop-data convert)"
-        )
-    try:
-        file = h5py.File(path, "r", locking=False)
-    except OSError as error:
-        reason = str(error).split("(")[0].strip() or type(error).__name__
-        raise DatasetError(
-            f"{path}: cannot be read as HDF5 ({reason}); the file is truncated or damaged, so copy or convert it again"
-        ) from error
-    try:
-        refuse_unsafe(file, str(path), DatasetError)
-    except BaseException as error:
-        file.close()
-        if isinstance(error, (OSError, RuntimeError, KeyError, ValueError, TypeError)):
-            raise damaged(path, "its structure", error) from error
-        raise
-    return file
-
-
-def damaged(path: Path, what: str, error: BaseException) -> DatasetError:
-    """The one-line error for an h5py failure on damaged or forged data."""
-    reason = str(error).split("\n")[0].split(" (")[0].strip() or type(error).__name__
-    return DatasetError(
-        f"{path}: {what} cannot be read ({type(error).__name__}: {reason}); the file is damaged, "
-        f"so run softprop-data validate {path}, then copy or convert it again"
-    )
-
-
-class _Missing(KeyError):
-    """An asked-for frame uid or view that the dataset does not hold (not damage)."""
-
-
-class _OutOfRange(IndexError):
-    """An asked-for frame index beyond the dataset (not damage)."""
-
-
-_Result = TypeVar("_Result")
-_Arguments = ParamSpec("_Arguments")
-
-
-def _reading(
-    method: Callable[Concatenate[SoftPropDataset, _Arguments], _Result],
-) -> Callable[Concatenate[SoftPropDataset, _Arguments], _Result]:
-    """Turn h5py and numpy failures on damaged data inside ``method`` into a ``DatasetError`` naming the file."""
-
-    @functools.wraps(method)
-    def guarded(self: SoftPropDataset, /, *args: _Arguments.args, **kwargs: _Arguments.kwargs) -> _Result:
-        try:
-            return method(self, *args, **kwargs)
-        except (_Missing, _OutOfRange):
-            raise
-        except (OSError, RuntimeError, KeyError, IndexError, ValueError, TypeError) as error:
-            raise damaged(self.path, method.__name__.strip("_").replace("_", " "), error) from error
-
-    return guarded
-
-
-def attribute_text(value: Any) -> str:
-    return value.decode("utf-8") if isinstance(value, bytes) else str(value)
-
-
-def attribute_list(value: Any) -> list[str]:
-    return [attribute_text(item) for item in np.atleast_1d(np.asarray(value, dtype=object)).tolist()]
 
 
 @dataclass(frozen=True)
@@ -137,11 +74,12 @@ class SoftPropDataset:
     def __init__(self, path: Path, file: h5py.File) -> None:
         self.path = path
         self._file = file
+        self._members = Members(path, file)
         where = str(path)
         if attribute_text(file.attrs.get("schema", "")) != "softprop":
             raise SchemaError(f"{where}: /@schema is not 'softprop'; this HDF5 file is not a softprop dataset")
         self.schema_version = check_readable_version(where, attribute_text(file.attrs.get("schema_version", "")))
-        if not _flag(file.attrs.get("complete", False)):
+        if not stored_flag(file.attrs.get("complete", False)):
             raise IncompleteDatasetError(
                 f"{where}: /@complete is not set, so the writer did not finish; convert the source again"
             )
@@ -164,44 +102,10 @@ class SoftPropDataset:
         """The open h5py file, for tools that need raw access (validate, info)."""
         return self._file
 
-    def _node(self, path: str) -> Any:
-        try:
-            return self._file[path]
-        except KeyError:
-            raise SchemaError(f"{self.path}: {path} is missing; run softprop-data validate {self.path}") from None
-
-    def _dataset(self, path: str) -> h5py.Dataset:
-        node = self._node(path)
-        if not isinstance(node, h5py.Dataset):
-            raise SchemaError(f"{self.path}: {path} is not a dataset; run softprop-data validate {self.path}")
-        return node
-
-    def _group(self, path: str) -> h5py.Group:
-        node = self._node(path)
-        if not isinstance(node, h5py.Group):
-            raise SchemaError(f"{self.path}: {path} is not a group; run softprop-data validate {self.path}")
-        return node
-
-    def _array(self, path: str, shape: tuple[int | None, ...] | None = None) -> npt.NDArray[Any]:
-        """A whole numeric dataset; with ``shape``, refused unless it has that shape (None: any size)."""
-        array = read_whole(self._dataset(path), str(self.path), DatasetError)
-        wrong_shape = shape is not None and (
-            array.ndim != len(shape)
-            or any(want not in (None, size) for size, want in zip(array.shape, shape, strict=True))
-        )
-        if array.dtype.kind not in "biuf" or wrong_shape:
-            sizes = ", ".join("N" if size is None else str(size) for size in shape or ())
-            wanted = "" if shape is None else f" ({sizes})"
-            raise SchemaError(
-                f"{self.path}: {path} is {array.dtype} {array.shape}, not a numeric{wanted} array; "
-                f"run softprop-data validate {self.path}"
-            )
-        return array
-
     # -- header ---------------------------------------------------------------------------
 
     @functools.cached_property
-    @_reading
+    @reading
     def attrs(self) -> dict[str, Any]:
         return {
             key: (attribute_text(value) if isinstance(value, (bytes, str)) else value)
@@ -209,75 +113,72 @@ class SoftPropDataset:
         }
 
     @property
-    @_reading
+    @reading
     def fingerprint(self) -> str:
         return attribute_text(self._file.attrs.get("fingerprint", ""))
 
     @property
-    @_reading
+    @reading
     def name(self) -> str:
         return attribute_text(self._file.attrs.get("name", self.path.stem))
 
     @functools.cached_property
-    @_reading
+    @reading
     def normalization(self) -> Normalization:
         return Normalization(
-            center=self._array("/normalization/center", (3,)), scale=float(self._array("/normalization/scale", ()))
+            center=self._members.array("/normalization/center", (3,)),
+            scale=float(self._members.array("/normalization/scale", ())),
         )
 
     @functools.cached_property
-    @_reading
+    @reading
     def body(self) -> Body:
-        group = self._group("/body")
+        group = self._members.group("/body")
         return Body(
             name=attribute_text(group.attrs.get("name", "")),
             size_mm=float(group.attrs.get("size_mm", np.nan)),
-            prototype=self._array("/body/prototype", (None, 3)),
-            rest_shape=self._array("/body/rest_shape", (None, 3)) if "rest_shape" in group else None,
-            rest_faces=self._array("/body/rest_faces", (None, 3)) if "rest_faces" in group else None,
+            prototype=self._members.array("/body/prototype", (None, 3)),
+            rest_shape=self._members.array("/body/rest_shape", (None, 3)) if "rest_shape" in group else None,
+            rest_faces=self._members.array("/body/rest_faces", (None, 3)) if "rest_faces" in group else None,
         )
 
-    def _resolution(self, path: str) -> tuple[int, int]:
-        values = self._array(path, (2,))
-        if values.dtype.kind not in "iu":
-            raise SchemaError(f"{self.path}: {path} is not (width, height); run softprop-data validate {self.path}")
-        return int(values[0]), int(values[1])
-
     @functools.cached_property
-    @_reading
+    @reading
     def cameras(self) -> dict[str, InternalCamera]:
         """Internal cameras in channel-stacking order."""
-        group = self._group("/cameras/internal")
+        group = self._members.group("/cameras/internal")
         cameras = {}
         for name in attribute_list(group.attrs.get("order", [])):
             base = f"/cameras/internal/{name}"
             cameras[name] = InternalCamera(
                 name=name,
-                intrinsics=self._array(f"{base}/intrinsics", (3, 3)),
-                resolution=self._resolution(f"{base}/resolution"),
-                pose=self._array(f"{base}/pose", (4, 4)),
-                distortion=self._array(f"{base}/distortion", (None,)),
-                distortion_model=attribute_text(self._node(base).attrs.get("distortion_model", "none")),
+                intrinsics=self._members.array(f"{base}/intrinsics", (3, 3)),
+                resolution=self._members.resolution(f"{base}/resolution"),
+                pose=self._members.array(f"{base}/pose", (4, 4)),
+                distortion=self._members.array(f"{base}/distortion", (None,)),
+                distortion_model=attribute_text(self._members.node(base).attrs.get("distortion_model", "none")),
             )
         return cameras
 
     @functools.cached_property
-    @_reading
+    @reading
     def views(self) -> dict[str, ExternalView]:
         """External views in decoder order."""
-        group = self._group("/cameras/external")
+        group = self._members.group("/cameras/external")
         views = {}
         for name in attribute_list(group.attrs.get("order", [])):
             base = f"/cameras/external/{name}"
-            attrs = self._group(base).attrs
+            attrs = self._members.group(base).attrs
             fitness, rmse = attrs.get("registration_fitness"), attrs.get("registration_rmse_mm")
             views[name] = ExternalView(
                 name=name,
-                intrinsics=self._array(f"{base}/intrinsics", (3, 3)),
-                resolution=self._resolution(f"{base}/resolution"),
-                extrinsics=self._array(f"{base}/extrinsics", (4, 4)),
+                intrinsics=self._members.array(f"{base}/intrinsics", (3, 3)),
+                resolution=self._members.resolution(f"{base}/resolution"),
+                extrinsics=self._members.array(f"{base}/extrinsics", (4, 4)),
                 depth_scale_mm=float(attrs.get("depth_scale_mm", 1.0)),
-                distortion=self._array(f"{base}/distortion", (None,)) if "distortion" in self._group(base) else None,
+                distortion=self._members.array(f"{base}/distortion", (None,))
+                if "distortion" in self._members.group(base)
+                else None,
                 registration=Registration(
                     method=attribute_text(attrs.get("registration_method", "")),
                     fitness=None if fitness is None else float(fitness),
@@ -287,12 +188,12 @@ class SoftPropDataset:
         return views
 
     @functools.cached_property
-    @_reading
+    @reading
     def sessions(self) -> dict[str, SessionInfo]:
         """Session metadata in recording order."""
         sessions = {}
-        for session_id in attribute_list(self._group("/sessions").attrs.get("order", [])):
-            attrs = self._group(f"/sessions/{session_id}").attrs
+        for session_id in attribute_list(self._members.group("/sessions").attrs.get("order", [])):
+            attrs = self._members.group(f"/sessions/{session_id}").attrs
             try:
                 metadata = json.loads(attribute_text(attrs.get("metadata", "{}")))
             except json.JSONDecodeError:
@@ -312,12 +213,12 @@ class SoftPropDataset:
     # -- frames ---------------------------------------------------------------------------
 
     @functools.cached_property
-    @_reading
+    @reading
     def _index(self) -> _SessionIndex:
         ids = tuple(self.sessions)
         starts = [0]
         for session_id in ids:
-            times = self._dataset(f"/sessions/{session_id}/time_ns")
+            times = self._members.dataset(f"/sessions/{session_id}/time_ns")
             starts.append(starts[-1] + (int(times.shape[0]) if times.ndim == 1 else 0))
         return _SessionIndex(ids=ids, starts=tuple(starts))
 
@@ -328,7 +229,9 @@ class SoftPropDataset:
         try:
             return self._index.ids.index(session_id)
         except ValueError:
-            raise _Missing(f"{self.path}: no session {session_id!r}; sessions are {list(self._index.ids)}") from None
+            raise MissingMember(
+                f"{self.path}: no session {session_id!r}; sessions are {list(self._index.ids)}"
+            ) from None
 
     def session_frame_count(self, session_id: str) -> int:
         position = self._position(session_id)
@@ -341,17 +244,17 @@ class SoftPropDataset:
 
     def _locate(self, index: int) -> tuple[str, int]:
         if not 0 <= index < len(self):
-            raise _OutOfRange(f"{self.path}: frame index {index} out of range 0..{len(self) - 1}")
+            raise OutOfRange(f"{self.path}: frame index {index} out of range 0..{len(self) - 1}")
         position = bisect.bisect_right(self._index.starts, index) - 1
         return self._index.ids[position], index - self._index.starts[position]
 
     @functools.cached_property
-    @_reading
+    @reading
     def _uids(self) -> dict[str, int]:
         uids: dict[str, int] = {}
         for session_id in self._index.ids:
             start = self.session_range(session_id).start
-            dataset = self._dataset(f"/sessions/{session_id}/frame_uid")
+            dataset = self._members.dataset(f"/sessions/{session_id}/frame_uid")
             check_rows(dataset, len(self.session_range(session_id)), str(self.path), DatasetError)
             for offset, uid in enumerate(dataset.asstr()[: len(self.session_range(session_id))]):
                 uids[str(uid)] = start + offset
@@ -365,22 +268,22 @@ class SoftPropDataset:
         try:
             return self._uids[uid]
         except KeyError:
-            raise _Missing(f"{self.path}: no frame {uid!r}; uids look like '<session>/000123'") from None
+            raise MissingMember(f"{self.path}: no frame {uid!r}; uids look like '<session>/000123'") from None
 
-    @_reading
+    @reading
     def frame_ref(self, index: int) -> FrameRef:
         session_id, local = self._locate(index)
         base = f"/sessions/{session_id}"
-        uid = self._dataset(f"{base}/frame_uid").asstr()[local]
-        return FrameRef(index, session_id, local, str(uid), int(self._dataset(f"{base}/time_ns")[local]))
+        uid = self._members.dataset(f"{base}/frame_uid").asstr()[local]
+        return FrameRef(index, session_id, local, str(uid), int(self._members.dataset(f"{base}/time_ns")[local]))
 
-    @_reading
+    @reading
     def stored_images(self, index: int) -> list[tuple[str, StoredImage]]:
         """Images as stored: ("raw", pixels) or ("jpeg" | "png", bytes), per camera in order."""
         session_id, local = self._locate(index)
         stored: list[tuple[str, StoredImage]] = []
         for camera in self.cameras:
-            dataset = self._dataset(f"/sessions/{session_id}/images/{camera}")
+            dataset = self._members.dataset(f"/sessions/{session_id}/images/{camera}")
             check_rows(dataset, 1, str(self.path), DatasetError)
             encoding = attribute_text(dataset.attrs.get("encoding", "raw"))
             payload = dataset[local]
@@ -401,16 +304,16 @@ class SoftPropDataset:
             decoded[camera] = pixels
         return decoded
 
-    @_reading
+    @reading
     def _cloud_slice(self, view: str, index: int) -> tuple[str, slice] | None:
         if view not in self.views:
-            raise _Missing(f"{self.path}: no view {view!r}; views are {list(self.views)}")
+            raise MissingMember(f"{self.path}: no view {view!r}; views are {list(self.views)}")
         session_id, local = self._locate(index)
         base = f"/sessions/{session_id}/clouds/{view}"
-        if not bool(self._dataset(f"{base}/present")[local]):
+        if not bool(self._members.dataset(f"{base}/present")[local]):
             return None
-        start, stop = (int(value) for value in self._dataset(f"{base}/offsets")[local : local + 2])
-        points = self._dataset(f"{base}/points")
+        start, stop = (int(value) for value in self._members.dataset(f"{base}/offsets")[local : local + 2])
+        points = self._members.dataset(f"{base}/points")
         if points.ndim != 2 or points.shape[1] != 3 or points.dtype.kind != "f":
             raise SchemaError(
                 f"{self.path}: {base}/points is {points.dtype} {points.shape}, not (P, 3) float xyz; "
@@ -424,38 +327,38 @@ class SoftPropDataset:
         check_rows(points, stop - start, str(self.path), DatasetError)
         return base, slice(start, stop)
 
-    @_reading
+    @reading
     def cloud_size(self, view: str, index: int) -> int:
         """How many points the cloud of ``view`` in frame ``index`` has (0 if absent), read from its offsets."""
         located = self._cloud_slice(view, index)
         return 0 if located is None else located[1].stop - located[1].start
 
-    @_reading
+    @reading
     def cloud(self, view: str, index: int) -> npt.NDArray[np.float32] | None:
         """The (N, 3) body-frame cloud (mm) of ``view`` in frame ``index``, or None if absent."""
         located = self._cloud_slice(view, index)
         if located is None:
             return None
         base, rows = located
-        return np.asarray(self._dataset(f"{base}/points")[rows])
+        return np.asarray(self._members.dataset(f"{base}/points")[rows])
 
-    @_reading
+    @reading
     def view_cloud(self, view: str, index: int) -> ViewCloud | None:
         """The cloud with its optional colours and visibility mask, or None if absent."""
         located = self._cloud_slice(view, index)
         if located is None:
             return None
         base, rows = located
-        group = self._group(base)
+        group = self._members.group(base)
         local = self._locate(index)[1]
         return ViewCloud(
-            points=np.asarray(self._dataset(f"{base}/points")[rows]),
-            colors=np.asarray(self._dataset(f"{base}/colors")[rows]) if "colors" in group else None,
+            points=np.asarray(self._members.dataset(f"{base}/points")[rows]),
+            colors=np.asarray(self._members.dataset(f"{base}/colors")[rows]) if "colors" in group else None,
             visibility=self._visibility(view, f"{base}/visibility", local) if "visibility" in group else None,
         )
 
     def _visibility(self, view: str, path: str, local: int) -> npt.NDArray[np.bool_]:
-        dataset = self._dataset(path)
+        dataset = self._members.dataset(path)
         width, height = self.views[view].resolution
         if dataset.ndim != 3 or dataset.shape[1:] != (height, width) or dataset.dtype != np.bool_:
             raise SchemaError(
@@ -464,17 +367,17 @@ class SoftPropDataset:
             )
         return np.asarray(dataset[local])
 
-    @_reading
+    @reading
     def pose(self, index: int) -> BodyPose | None:
         """The body pose T_world_body of frame ``index``, or None if the session stores none."""
         session_id, local = self._locate(index)
         base = f"/sessions/{session_id}"
-        if "pose" not in self._group(base):
+        if "pose" not in self._members.group(base):
             return None
-        group = self._group(f"{base}/pose")
+        group = self._members.group(f"{base}/pose")
         tags = attribute_text(group["tags_seen"].asstr()[local]) if "tags_seen" in group else ""
         error = float(group["reprojection_error_px"][local]) if "reprojection_error_px" in group else float("nan")
-        matrices = self._dataset(f"{base}/pose/matrix")
+        matrices = self._members.dataset(f"{base}/pose/matrix")
         if matrices.shape[1:] != (4, 4) or matrices.dtype.kind != "f":
             raise SchemaError(
                 f"{self.path}: {base}/pose/matrix is not (N, 4, 4) float; run softprop-data validate {self.path}"
@@ -482,7 +385,7 @@ class SoftPropDataset:
         return BodyPose(
             matrix=np.asarray(matrices[local]),
             source=attribute_text(group.attrs.get("source", "")),  # type: ignore[arg-type]
-            valid=bool(self._dataset(f"{base}/pose/valid")[local]),
+            valid=bool(self._members.dataset(f"{base}/pose/valid")[local]),
             reprojection_error_px=error,
             tags_seen=tuple(int(tag) for tag in tags.split(",") if tag.strip().isdigit()),
         )
@@ -500,12 +403,6 @@ class SoftPropDataset:
             clouds=clouds,
             pose=self.pose(index),
         )
-
-
-def _flag(value: Any) -> bool:
-    """A stored boolean attribute; anything but a true scalar (a string, an array) counts as unset."""
-    array = np.asarray(value)
-    return array.shape == () and array.dtype.kind in "biu" and bool(array)
 
 
 def open_dataset(path: str | os.PathLike[str]) -> SoftPropDataset:

@@ -23,7 +23,9 @@ __all__ = [
     "FormatSchema",
     "NodeSpec",
     "Variant",
+    "check_schema_document",
     "load_schema",
+    "parse_dimension",
     "parse_version",
     "schema_directory",
     "supported_version",
@@ -228,3 +230,23 @@ def load_schema(version: tuple[int, int, int] | None = None) -> FormatSchema:
         if known[:2] == version[:2]:
             return schema
     raise SchemaError(f"no format document for schema version {'.'.join(map(str, version))}")
+
+
+def parse_dimension(symbol: str) -> tuple[str, int]:
+    """A shape symbol of the document, ``N`` or ``N+1``: the dimension's name and what is added to it."""
+    match = re.fullmatch(r"(\w+?)(?:\+(\d+))?", symbol)
+    if match is None:
+        raise ValueError(f"bad dimension {symbol!r} in the format document")
+    return match.group(1), int(match.group(2) or 0)
+
+
+def check_schema_document(schema: FormatSchema) -> list[str]:
+    """Internal consistency of a format document: every shape symbol is a declared dimension."""
+    issues = []
+    for node in schema.nodes:
+        shapes = [node.shape] + [variant.shape for variant in node.variants]
+        for shape in shapes:
+            for symbol in shape or ():
+                if isinstance(symbol, str) and parse_dimension(symbol)[0] not in schema.dimensions:
+                    issues.append(f"{node.path}: shape symbol {symbol!r} is not declared under dimensions")
+    return issues

@@ -1,9 +1,10 @@
 """The leaderboard: a SQLite store of re-scored submissions, ranked boards, and the published pages.
 
 ``submit`` scores predictions again (``softprop_data.scoring.score``) and stores the row;
-``LeaderboardStore`` is the store; ``boards`` ranks; ``write_board`` renders README.md, index.html
-and entries/*.json; ``import_entries`` rebuilds a store from those entries; ``export_public``
-writes a dataset without its test clouds and the hidden labels apart.
+``LeaderboardStore`` is the store and ``stored_entries`` reads it whole; ``boards`` ranks;
+``write_board`` renders README.md, index.html and entries/*.json; ``import_entries`` rebuilds a
+store from those entries; ``export_public`` writes a dataset without its test clouds and the
+hidden labels apart.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from softprop_data.leaderboard.errors import EntryError, LeaderboardError, Store
 from softprop_data.leaderboard.public import export_public
 from softprop_data.leaderboard.ranking import DEFAULT_METRIC, boards
 from softprop_data.leaderboard.render import write_board
-from softprop_data.leaderboard.store import DEFAULT_STORE, LeaderboardStore
+from softprop_data.leaderboard.store import DEFAULT_STORE, LeaderboardStore, stored_entries
 from softprop_data.leaderboard.submit import import_entries, submit
 
 __all__ = [
@@ -28,6 +29,7 @@ __all__ = [
     "boards",
     "export_public",
     "import_entries",
+    "stored_entries",
     "submit",
     "write_board",
 ]

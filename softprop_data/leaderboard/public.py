@@ -15,15 +15,14 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import h5py
-
-from softprop_data._atomic import atomic_destination
+from softprop_data._atomic import atomic_destination, refuse_existing
+from softprop_data.format.public import PUBLIC_OF_ATTRIBUTE, mark_public
 from softprop_data.format.reader import SoftPropDataset, open_dataset
 from softprop_data.format.writer import DatasetWriter
 from softprop_data.leaderboard.errors import LeaderboardError
 from softprop_data.records.dataset import EncodedImage, Frame, Image, SourceInfo, ViewCloud
 from softprop_data.scoring.labels import LabelsHeader, write_labels
-from softprop_data.splits import PUBLIC_OF_ATTRIBUTE, check_manifest, manifest_sha256, read_manifest
+from softprop_data.splits import check_manifest, manifest_sha256, read_manifest
 
 __all__ = ["PublicExport", "export_public"]
 
@@ -101,10 +100,16 @@ def export_public(
     labels_out: PathLike,
     *,
     part: str = "test",
+    overwrite: bool = False,
     progress: Callable[[int], None] | None = None,
 ) -> PublicExport:
-    """Write ``public_out`` (no clouds in ``part``'s frames) and ``labels_out`` (those clouds)."""
+    """Write ``public_out`` (no clouds in ``part``'s frames) and ``labels_out`` (those clouds).
+
+    Existing outputs are refused (``OutputExistsError``) unless ``overwrite``.
+    """
     public_path, labels_path = Path(public_out), Path(labels_out)
+    for path in (public_path, labels_path):
+        refuse_existing(path, overwrite)
     if public_path.resolve() == labels_path.resolve() or Path(dataset_path).resolve() in (
         public_path.resolve(),
         labels_path.resolve(),
@@ -118,10 +123,12 @@ def export_public(
         hidden = set(manifest.part(part).frame_uids)
         with atomic_destination(public_path) as public_temporary, atomic_destination(labels_path) as labels_temporary:
             public_fingerprint = _write_public(dataset, public_temporary, hidden, progress)
-            with h5py.File(public_temporary, "r+") as file:
-                file.attrs[PUBLIC_OF_ATTRIBUTE] = dataset.fingerprint
-                file.attrs["hidden_part"] = part
-                file.attrs["hidden_split_sha256"] = manifest_sha256(split_path)
+            mark_public(
+                public_temporary,
+                full_fingerprint=dataset.fingerprint,
+                hidden_part=part,
+                hidden_split_sha256=manifest_sha256(split_path),
+            )
             header = LabelsHeader(
                 dataset.name, dataset.fingerprint, public_fingerprint, manifest.name, manifest_sha256(split_path), part
             )

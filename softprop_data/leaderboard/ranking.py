@@ -52,6 +52,31 @@ class Board:
         """A short id that tells apart boards with the same names: fingerprint and split sha prefixes."""
         return f"{self.dataset_fingerprint[:8]}-{self.split_sha256[:8]}"
 
+    def to_dicts(self) -> list[dict[str, Any]]:
+        """The ranked entries as JSON objects, best first, with their scores (``leaderboard show --json``)."""
+        return [self._shown(ranked) for ranked in self.ranked]
+
+    def _shown(self, ranked: Ranked) -> dict[str, Any]:
+        entry = ranked.entry
+        scores = {key: value for key, value in entry.results.items() if isinstance(value, dict) and "mean" in value}
+        return {
+            "rank": ranked.rank,
+            "method": entry.method,
+            "authors": entry.authors,
+            "dataset": entry.dataset_name,
+            "dataset_fingerprint": entry.dataset_fingerprint,
+            "split": entry.split_name,
+            "split_sha256": entry.split_sha256,
+            "metric": self.metric,
+            "value": ranked.value,
+            "scores": {**scores, "relative_error": entry.results.get("relative_error")},
+            "runtime_ms_per_frame": entry.runtime_ms_per_frame,
+            "metric_version": entry.metric_version,
+            "package_version": entry.package_version,
+            "submission_sha256": entry.submission_sha256,
+            "submitted_utc": entry.submitted_utc,
+        }
+
 
 def higher_is_better(metric: str) -> bool:
     return metric.removeprefix("visible_").startswith(_HIGHER_IS_BETTER)

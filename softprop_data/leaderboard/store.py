@@ -24,7 +24,7 @@ from typing import Any, TypeVar
 from softprop_data.leaderboard.entries import TEXT_FIELDS, Entry
 from softprop_data.leaderboard.errors import LeaderboardError, StoreBusyError, StoreVersionError
 
-__all__ = ["DEFAULT_STORE", "SCHEMA_VERSION", "AddResult", "LeaderboardStore"]
+__all__ = ["DEFAULT_STORE", "SCHEMA_VERSION", "AddResult", "LeaderboardStore", "stored_entries"]
 
 DEFAULT_STORE = Path("leaderboard") / "leaderboard.sqlite"
 """Relative to the current directory."""
@@ -260,6 +260,12 @@ class LeaderboardStore:
             ).fetchall()
         )
         return [_entry_from_row(row) for row in rows]
+
+
+def stored_entries(path: str | os.PathLike[str] = DEFAULT_STORE) -> list[Entry]:
+    """Every entry of the store at ``path``, oldest first; the store must exist."""
+    with LeaderboardStore(path, create=False) as store:
+        return [entry for _, entry in store.entries()]
 
 
 def _values(entry: Entry) -> Sequence[Any]:

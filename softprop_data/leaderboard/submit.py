@@ -86,24 +86,24 @@ def submit(
             progress=progress,
             labels=labels,
         )
-    results = scored.results
+    scores = scored.scores
     entry = Entry(
         method=method.strip(),
         authors=authors.strip(),
         description=description.strip(),
-        submission_sha256=str(results["submission_sha256"]),
+        submission_sha256=scores.submission_sha256,
         dataset_name=dataset_name,
-        dataset_fingerprint=str(results["dataset_fingerprint"]),
+        dataset_fingerprint=scores.dataset_fingerprint,
         split_name=manifest.name,
-        split_sha256=str(results["split_sha256"]),
+        split_sha256=scores.split_sha256,
         part=part,
-        metric_version=str(results["metric_version"]),
-        package_version=str(results["package_version"]),
-        hardware=str(results.get("hardware") or ""),
+        metric_version=scores.metric_version,
+        package_version=scores.package_version,
+        hardware=scores.hardware or "",
         submitted_utc=submitted,
         scored_utc=_now(),
-        runtime_ms_per_frame=results.get("runtime_ms_per_frame"),
-        results=results,
+        runtime_ms_per_frame=scores.runtime_ms_per_frame,
+        results=scores.to_dict(),
     )
     with LeaderboardStore(store) as board:
         return board.add(entry)

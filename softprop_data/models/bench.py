@@ -9,17 +9,20 @@ On CUDA the clock waits for the device (``torch.cuda.synchronize``) before each 
 from __future__ import annotations
 
 import functools
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import torch
 
+from softprop_data.models.checkpoint import load_network
 from softprop_data.models.decoders import ImprovedFoldingDecoder
 from softprop_data.models.network import ShapeNetwork
-from softprop_data.models.train import prototype_points
+from softprop_data.models.predict import hardware_name
+from softprop_data.models.train import pick_device, prototype_points
 
-__all__ = ["BenchRow", "bench_network", "time_call"]
+__all__ = ["BenchReport", "BenchRow", "bench_network", "bench_run", "time_call"]
 
 
 @dataclass(frozen=True)
@@ -32,6 +35,28 @@ class BenchRow:
 
     def to_dict(self) -> dict[str, float | int | None]:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class BenchReport:
+    """A run's network timed at batch 1: its rows, where, and its memory against KNN's."""
+
+    model: str
+    views: int
+    hardware: str
+    rows: list[BenchRow]
+    weights: int
+    knn_stored_floats: int | None  # None for a run trained before it was recorded
+
+    def to_dict(self) -> dict[str, object]:
+        """The JSON of ``softprop-data bench --json``."""
+        rows = [row.to_dict() for row in self.rows]
+        return {
+            "hardware": self.hardware,
+            "rows": rows,
+            "weights": self.weights,
+            "knn_stored_floats": self.knn_stored_floats,
+        }
 
 
 def _synchronise(device: torch.device) -> None:
@@ -99,3 +124,20 @@ def bench_network(
                 )
             )
     return rows
+
+
+def bench_run(
+    run_dir: str | os.PathLike[str], sizes: Sequence[int], device: str = "auto", min_seconds: float = 1.0
+) -> BenchReport:
+    """Time the best network of ``run_dir`` on ``device`` at each size in ``sizes`` (``bench_network``)."""
+    network, description, body = load_network(run_dir)
+    torch_device = pick_device(device)
+    rows = bench_network(network, sizes, torch_device, body=body, min_seconds=min_seconds)
+    return BenchReport(
+        model=network.config.model,
+        views=len(network.config.views),
+        hardware=hardware_name(torch_device),
+        rows=rows,
+        weights=description["parameters"]["total"],
+        knn_stored_floats=description.get("knn_stored_floats"),
+    )

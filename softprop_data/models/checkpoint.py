@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypedDict, cast
 
 import torch
 
@@ -20,19 +20,87 @@ from softprop_data._atomic import atomic_destination
 from softprop_data.models.errors import CheckpointError
 from softprop_data.models.network import ModelConfig, ShapeNetwork
 
-__all__ = ["RUN_FILE", "LoadedRun", "load_checkpoint", "load_network", "read_run", "save_checkpoint", "write_run"]
+__all__ = [
+    "RUN_FILE",
+    "BestEpoch",
+    "EpochRecord",
+    "LoadedRun",
+    "ParameterCounts",
+    "RunDescription",
+    "RunNormalization",
+    "load_checkpoint",
+    "load_network",
+    "read_run",
+    "save_checkpoint",
+    "write_run",
+]
 
 RUN_FILE = "run.json"
 RUN_SCHEMA = "softprop-run"
 RUN_VERSION = "1.0.0"
 
 
-def write_run(folder: Path, run: dict[str, Any]) -> None:
+class EpochRecord(TypedDict):
+    """One epoch of training; without a val part the training loss stands in for ``val_loss``."""
+
+    epoch: int
+    train_loss: float
+    steps: int
+    seconds: float
+    stopped_by_budget: bool
+    val_loss: float
+    val_chamfer_mm: float | None  # the val part's loss in mm; None without a val part
+
+
+class BestEpoch(TypedDict):
+    epoch: int
+    val_loss: float
+    val_chamfer_mm: float | None
+
+
+class ParameterCounts(TypedDict):
+    total: int
+    encoder: int
+    decoder_per_view: int
+
+
+class RunNormalization(TypedDict):
+    """The training file's normalisation: mm = normalised * scale + center."""
+
+    center: list[float]
+    scale: float
+
+
+class _RunKeys(TypedDict):
+    model: dict[str, Any]  # ModelConfig.to_dict()
+    train: dict[str, Any]  # TrainConfig.to_dict()
+    dataset: str
+    dataset_fingerprint: str
+    split: str
+    split_sha256: str
+    normalization: RunNormalization
+    parameters: ParameterCounts
+    history: list[EpochRecord]
+    best: BestEpoch | None
+
+
+class RunDescription(_RunKeys, total=False):
+    """``run.json``: what was trained on what, and how each epoch went."""
+
+    schema: str  # as read back from run.json
+    schema_version: str
+    knn_stored_floats: int  # what the KNN baseline would store for the same train part
+    method: str  # a name for submissions other than the model's
+
+
+def write_run(folder: Path, run: RunDescription) -> None:
+    """Write ``run`` (whatever its own schema keys say) as the current run schema."""
+    body = {key: value for key, value in run.items() if key not in ("schema", "schema_version")}
     with atomic_destination(folder / RUN_FILE) as temporary:
-        temporary.write_text(json.dumps({"schema": RUN_SCHEMA, "schema_version": RUN_VERSION, **run}, indent=2))
+        temporary.write_text(json.dumps({"schema": RUN_SCHEMA, "schema_version": RUN_VERSION, **body}, indent=2))
 
 
-def read_run(folder: str | os.PathLike[str]) -> dict[str, Any]:
+def read_run(folder: str | os.PathLike[str]) -> RunDescription:
     path = Path(folder) / RUN_FILE
     try:
         run = json.loads(path.read_text())
@@ -44,7 +112,7 @@ def read_run(folder: str | os.PathLike[str]) -> dict[str, Any]:
         raise CheckpointError(f"{path}: not a softprop-data run (schema is not {RUN_SCHEMA!r})")
     if str(run.get("schema_version", "")).split(".")[0] != RUN_VERSION.split(".")[0]:
         raise CheckpointError(f"{path}: run version {run.get('schema_version')} is not {RUN_VERSION}; upgrade")
-    return run
+    return cast(RunDescription, run)
 
 
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
@@ -71,7 +139,7 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
 
 class LoadedRun(NamedTuple):
     network: ShapeNetwork
-    run: dict[str, Any]  # run.json
+    run: RunDescription
     body: dict[str, torch.Tensor]  # the body prototype's material, empty unless the run folds the body
 
 

@@ -12,7 +12,10 @@ from collections.abc import Mapping
 import torch
 from torch import nn
 
-__all__ = ["ResNet18Encoder"]
+__all__ = ["RESNET_FEATURES", "ResNet18Encoder"]
+
+RESNET_FEATURES = 512
+"""The width of ResNet18's pooled features: the latent size without a projection."""
 
 
 class BasicBlock(nn.Module):
@@ -54,7 +57,9 @@ class ResNet18Encoder(nn.Module):
         self.layer4 = _layer(256, 512, 2)
         self.avgpool = nn.AdaptiveAvgPool2d(1)
         # a latent size other than ResNet18's 512 needs the linear map to K; at 512 it is optional
-        self.fc: nn.Module = nn.Linear(512, latent) if project or latent != 512 else nn.Identity()
+        self.fc: nn.Module = (
+            nn.Linear(RESNET_FEATURES, latent) if project or latent != RESNET_FEATURES else nn.Identity()
+        )
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         x = self.maxpool(self.relu(self.bn1(self.conv1(images))))

@@ -13,13 +13,15 @@ import os
 import platform
 import time
 from collections.abc import Callable
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from softprop_data.models.checkpoint import load_network
+from softprop_data._atomic import refuse_existing
+from softprop_data.models.checkpoint import RunDescription, load_network
 from softprop_data.models.data import FrameDataset, make_loader
 from softprop_data.models.decoders import ImprovedFoldingDecoder
 from softprop_data.models.errors import ModelError
@@ -28,7 +30,22 @@ from softprop_data.models.train import pick_device, prototype_points
 from softprop_data.scoring.submission import SubmissionInfo, SubmissionWriter
 from softprop_data.splits import manifest_sha256
 
-__all__ = ["hardware_name", "predict", "prepare_network"]
+__all__ = ["PredictionSummary", "hardware_name", "predict", "prepare_network"]
+
+
+@dataclass(frozen=True)
+class PredictionSummary:
+    """What ``predict`` wrote: the submission, its frames and points per view, and the model's speed."""
+
+    output: str
+    method: str
+    frames: int
+    points: int
+    runtime_ms_per_frame: float
+    hardware: str
+
+    def to_dict(self) -> dict[str, str | int | float]:
+        return asdict(self)
 
 
 def hardware_name(device: torch.device) -> str:
@@ -39,7 +56,7 @@ def hardware_name(device: torch.device) -> str:
 
 def prepare_network(
     run_dir: str | os.PathLike[str], points: int, device: torch.device, which: str = "best"
-) -> tuple[ShapeNetwork, torch.Tensor, dict[str, Any]]:
+) -> tuple[ShapeNetwork, torch.Tensor, RunDescription]:
     """The run's network in eval mode on ``device``, its ``points``-point prototype, cached, and the run."""
     network, run, body = load_network(run_dir, which)
     prototype = prototype_points(network.config.prototype, points, body).to(device)
@@ -70,9 +87,14 @@ def predict(
     batch_size: int = 16,
     device: str = "auto",
     which: str = "best",
+    overwrite: bool = False,
     progress: Callable[[int], None] | None = None,
-) -> dict[str, Any]:
-    """Write the submission of ``run_dir``'s network for ``part`` of the split to ``output``."""
+) -> PredictionSummary:
+    """Write the submission of ``run_dir``'s network for ``part`` of the split to ``output``.
+
+    An existing ``output`` is refused unless ``overwrite``.
+    """
+    refuse_existing(Path(output), overwrite)
     if points < 1:
         raise ModelError(f"--points must be positive, not {points}")
     run_dir = Path(run_dir)
@@ -102,14 +124,7 @@ def predict(
     runtime_ms = 1000.0 * model_seconds / max(len(data), 1)
     writer.info = SubmissionInfo(**{**info.__dict__, "runtime_ms_per_frame": runtime_ms})
     writer.close()
-    return {
-        "output": str(output),
-        "method": info.method,
-        "frames": len(data),
-        "points": points,
-        "runtime_ms_per_frame": runtime_ms,
-        "hardware": info.hardware,
-    }
+    return PredictionSummary(str(output), info.method, len(data), points, runtime_ms, info.hardware)
 
 
 def _predict_all(

@@ -21,9 +21,21 @@ import torch
 
 from softprop_data.baselines.knn import knn_stored_floats
 from softprop_data.format.reader import open_dataset
-from softprop_data.models.checkpoint import RUN_FILE, load_checkpoint, read_run, save_checkpoint, write_run
+from softprop_data.models.checkpoint import (
+    RUN_FILE,
+    BestEpoch,
+    EpochRecord,
+    ParameterCounts,
+    RunDescription,
+    RunNormalization,
+    load_checkpoint,
+    read_run,
+    save_checkpoint,
+    write_run,
+)
 from softprop_data.models.data import FrameDataset, make_loader
 from softprop_data.models.decoders import DECODERS
+from softprop_data.models.encoder import RESNET_FEATURES
 from softprop_data.models.errors import ModelError
 from softprop_data.models.loss import multiview_chamfer
 from softprop_data.models.network import ModelConfig, ShapeNetwork, count_parameters
@@ -41,13 +53,17 @@ class TrainConfig:
     learning_rate: float = 1e-4
     image_size: tuple[int, int] = (64, 64)  # width, height
     latent: int = 512
-    project: bool = False
+    project: bool | None = None  # a layer from ResNet's 512 features to the latent; None: when latent is not 512
     points: int = 1024  # per view, for the prototype and the ground-truth samples
     prototype: str = "grid"
     seed: int = 0
     workers: int = 0
     device: str = "auto"
     budget_minutes: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.project is None:
+            object.__setattr__(self, "project", self.latent != RESNET_FEATURES)
 
     def check(self) -> None:
         if self.model not in DECODERS:
@@ -144,31 +160,44 @@ def _batch_loss(
     )
 
 
-def _fresh_run(dataset_path: Path, split_path: Path, train_set: FrameDataset, config: TrainConfig) -> dict[str, Any]:
-    model = ModelConfig(
+def _model_config(train_set: FrameDataset, config: TrainConfig) -> ModelConfig:
+    return ModelConfig(
         model=config.model,
         views=tuple(train_set.views),
         channels=train_set.channels,
         latent=config.latent,
         image_size=config.image_size,
         prototype=config.prototype,
-        project=config.project,
+        project=bool(config.project),
     )
-    return {
-        "model": model.to_dict(),
-        "train": config.to_dict(),
-        "dataset": str(dataset_path),
-        "dataset_fingerprint": train_set.fingerprint,
-        "split": str(split_path),
-        "split_sha256": manifest_sha256(split_path),
-        "normalization": {"center": [float(value) for value in train_set.center], "scale": train_set.scale},
-        "parameters": None,
-        "history": [],
-        "best": None,
-    }
 
 
-def _resumed(run_dir: Path, split_path: Path, config: TrainConfig) -> tuple[dict[str, Any], dict[str, Any]]:
+def _parameter_counts(network: ShapeNetwork) -> ParameterCounts:
+    return ParameterCounts(
+        total=count_parameters(network),
+        encoder=count_parameters(network.encoder),
+        decoder_per_view=count_parameters(next(iter(network.decoders.values()))),
+    )
+
+
+def _fresh_run(
+    dataset_path: Path, split_path: Path, train_set: FrameDataset, config: TrainConfig, network: ShapeNetwork
+) -> RunDescription:
+    return RunDescription(
+        model=network.config.to_dict(),
+        train=config.to_dict(),
+        dataset=str(dataset_path),
+        dataset_fingerprint=train_set.fingerprint,
+        split=str(split_path),
+        split_sha256=manifest_sha256(split_path),
+        normalization=RunNormalization(center=[float(value) for value in train_set.center], scale=train_set.scale),
+        parameters=_parameter_counts(network),
+        history=[],
+        best=None,
+    )
+
+
+def _resumed(run_dir: Path, split_path: Path, config: TrainConfig) -> tuple[RunDescription, dict[str, Any]]:
     run = read_run(run_dir)
     stored = TrainConfig.from_dict(run["train"])
     if replace(stored, epochs=config.epochs, budget_minutes=config.budget_minutes, workers=config.workers) != config:
@@ -189,7 +218,7 @@ def train(
     *,
     resume: bool = False,
     progress: Callable[[Progress], None] | None = None,
-) -> dict[str, Any]:
+) -> RunDescription:
     """Train ``config.model`` on the split's train part into ``run_dir``; returns the run description."""
     config.check()
     dataset_path, split_path, run_dir = Path(dataset_path), Path(split_path), Path(run_dir)
@@ -198,49 +227,34 @@ def train(
     torch.manual_seed(config.seed)
     device = pick_device(config.device)
     train_set, val_set = _loaders(dataset_path, split_path, config)
-    run, state = (
-        _resumed(run_dir, split_path, config)
-        if resume
-        else (_fresh_run(dataset_path, split_path, train_set, config), {})
-    )
-    network = ShapeNetwork(ModelConfig.from_dict(run["model"])).to(device)
+    stored, state = _resumed(run_dir, split_path, config) if resume else (None, {})
+    model = _model_config(train_set, config) if stored is None else ModelConfig.from_dict(stored["model"])
+    network = ShapeNetwork(model).to(device)
     optimizer = torch.optim.Adam(network.parameters(), lr=config.learning_rate)
     if state:
         network.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
     body = state.get("body") or (_body_source(dataset_path) if config.prototype == "body" else {})
     prototype = prototype_points(config.prototype, config.points, body).to(device)
-    run["parameters"] = {
-        "total": count_parameters(network),
-        "encoder": count_parameters(network.encoder),
-        "decoder_per_view": count_parameters(next(iter(network.decoders.values()))),
-    }
+    if stored is None:
+        run = _fresh_run(dataset_path, split_path, train_set, config, network)
+    else:
+        run = stored
+        run["parameters"] = _parameter_counts(network)
     if "knn_stored_floats" not in run:
-        with open_dataset(dataset_path) as dataset:
-            train_indices = [dataset.index_of(uid) for uid in train_set.frame_uids]
-            run["knn_stored_floats"] = knn_stored_floats(dataset, train_indices)
+        run["knn_stored_floats"] = _knn_stored_floats(dataset_path, train_set)
     run_dir.mkdir(parents=True, exist_ok=True)
     deadline = None if config.budget_minutes is None else time.monotonic() + 60.0 * config.budget_minutes
-    training = _Training(network, optimizer, prototype, device, config, train_set, deadline, progress, run)
-    start_epoch = int(state.get("epoch", 0))
-    for epoch in range(start_epoch + 1, config.epochs + 1):
-        record = training.epoch(epoch)
-        record["val_loss"] = training.validate(val_set) if val_set else record["train_loss"]
-        record["val_chamfer_mm"] = record["val_loss"] * train_set.scale if val_set else None
-        run["history"].append(record)
-        improved = run["best"] is None or record["val_loss"] < run["best"]["val_loss"]
-        if improved:
-            run["best"] = {"epoch": epoch, "val_loss": record["val_loss"], "val_chamfer_mm": record["val_chamfer_mm"]}
-            save_checkpoint(run_dir / "best.pt", {"model": network.state_dict(), "epoch": epoch, "body": body})
-        save_checkpoint(
-            run_dir / "last.pt",
-            {"model": network.state_dict(), "optimizer": optimizer.state_dict(), "epoch": epoch, "body": body},
-        )
-        write_run(run_dir, {key: value for key, value in run.items() if key not in ("schema", "schema_version")})
-        if record["stopped_by_budget"]:
-            break
+    training = _Training(network, optimizer, prototype, device, config, train_set, deadline, progress)
+    training.run_epochs(run, run_dir, val_set, first=int(state.get("epoch", 0)) + 1, body=body)
     train_set.close()
     return run
+
+
+def _knn_stored_floats(dataset_path: Path, train_set: FrameDataset) -> int:
+    """What the KNN baseline would store for the same train part, to set the weights against."""
+    with open_dataset(dataset_path) as dataset:
+        return knn_stored_floats(dataset, [dataset.index_of(uid) for uid in train_set.frame_uids])
 
 
 @dataclass
@@ -253,7 +267,6 @@ class _Training:
     train_set: FrameDataset
     deadline: float | None
     progress: Callable[[Progress], None] | None
-    run: dict[str, Any]
 
     def __post_init__(self) -> None:
         config = self.config
@@ -264,10 +277,45 @@ class _Training:
     def loss(self, batch: dict[str, Any]) -> torch.Tensor:
         return _batch_loss(self.network, batch, self.prototype, self.device)
 
-    def epoch(self, epoch: int) -> dict[str, Any]:
+    def run_epochs(
+        self, run: RunDescription, run_dir: Path, val_set: FrameDataset | None, first: int, body: dict[str, Any]
+    ) -> None:
+        """Epochs ``first`` to the last, or until the time budget ends one; checkpoints and ``run.json`` after each."""
+        for epoch in range(first, self.config.epochs + 1):
+            record = self.epoch(epoch, val_set)
+            run["history"].append(record)
+            if run["best"] is None or record["val_loss"] < run["best"]["val_loss"]:
+                run["best"] = BestEpoch(
+                    epoch=epoch, val_loss=record["val_loss"], val_chamfer_mm=record["val_chamfer_mm"]
+                )
+                save_checkpoint(run_dir / "best.pt", {"model": self.network.state_dict(), "epoch": epoch, "body": body})
+            last = {"model": self.network.state_dict(), "optimizer": self.optimizer.state_dict(), "epoch": epoch}
+            save_checkpoint(run_dir / "last.pt", {**last, "body": body})
+            write_run(run_dir, run)
+            if record["stopped_by_budget"]:
+                break
+
+    def epoch(self, epoch: int, val_set: FrameDataset | None) -> EpochRecord:
+        """Train one epoch (or until the deadline), then validate on ``val_set`` if there is one."""
+        started = time.monotonic()
+        train_loss, steps, stopped = self.fit(epoch)
+        seconds = time.monotonic() - started
+        val_loss = self.validate(val_set) if val_set else train_loss
+        return EpochRecord(
+            epoch=epoch,
+            train_loss=train_loss,
+            steps=steps,
+            seconds=seconds,
+            stopped_by_budget=stopped,
+            val_loss=val_loss,
+            val_chamfer_mm=val_loss * self.train_set.scale if val_set else None,
+        )
+
+    def fit(self, epoch: int) -> tuple[float, int, bool]:
+        """The mean training loss of the epoch, its steps, and whether the time budget stopped it."""
         self.network.train()
         self.train_set.set_epoch(epoch)
-        started, total, steps, stopped = time.monotonic(), 0.0, 0, False
+        total, steps = 0.0, 0
         for batch in self.loader:
             loss = self.loss(batch)
             value = float(loss.detach())
@@ -280,16 +328,8 @@ class _Training:
             if self.progress is not None:
                 self.progress(Progress(epoch, self.config.epochs, steps, len(self.loader), value))
             if self.deadline is not None and time.monotonic() > self.deadline:
-                stopped = True
-                break
-        seconds = time.monotonic() - started
-        return {
-            "epoch": epoch,
-            "train_loss": total / max(steps, 1),
-            "steps": steps,
-            "seconds": seconds,
-            "stopped_by_budget": stopped,
-        }
+                return total / max(steps, 1), steps, True
+        return total / max(steps, 1), steps, False
 
     def validate(self, data: FrameDataset) -> float:
         self.network.eval()

@@ -1,7 +1,7 @@
 """Scoring on Dask: chunks of frames map to tasks; the per-frame rows come back and reduce in the client.
 
 A task opens the dataset and the submission itself (read-only, by path) and scores its frames
-with the same per-frame code as a local run (``softprop_data.scoring.score``). Rows are small (about
+with the same per-frame code as a local run (``softprop_data.scoring.rows``). Rows are small (about
 25 numbers per frame and view), so they return whole; the client concatenates them in frame order,
 and ``score_submission`` aggregates them with the same function as a local run: the results equal
 a local run's exactly.
@@ -13,16 +13,17 @@ import math
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
 
+from softprop_data.metrics.distances import limit_openmp_this_thread
 from softprop_data.scheduler import Scheduler, dask_client, run_tasks
+from softprop_data.scoring.labels import open_scored_dataset
+from softprop_data.scoring.rows import FrameRow, frame_jobs, frame_rows
+from softprop_data.scoring.submission import open_submission
 
 __all__ = ["MAX_FRAMES_PER_TASK", "score_chunk", "score_rows"]
 
 MAX_FRAMES_PER_TASK = 1024
 _TASKS_PER_THREAD = 4  # enough tasks to balance uneven frames, few enough to keep the overhead small
-
-Row = dict[str, Any]
 
 
 def score_rows(
@@ -34,7 +35,7 @@ def score_rows(
     scheduler: Scheduler,
     workers: int,
     progress: Callable[[int], None] | None = None,
-) -> list[Row]:
+) -> list[FrameRow]:
     """The per-(frame, view) rows of ``uids`` in their order, scored on the Dask ``scheduler``."""
     dataset, submission = str(Path(dataset_path).absolute()), str(Path(submission_path).absolute())
     labels = None if labels_path is None else str(Path(labels_path).absolute())
@@ -49,7 +50,7 @@ def score_rows(
     return [row for chunk in chunks for row in chunk]
 
 
-def _rows_done(progress: Callable[[int], None] | None) -> Callable[[list[Row]], None] | None:
+def _rows_done(progress: Callable[[int], None] | None) -> Callable[[list[FrameRow]], None] | None:
     if progress is None:
         return None
     advance = progress
@@ -58,13 +59,8 @@ def _rows_done(progress: Callable[[int], None] | None) -> Callable[[list[Row]], 
 
 def score_chunk(
     dataset_path: str, submission_path: str, labels_path: str | None, uids: list[str], taus_mm: tuple[float, ...]
-) -> list[Row]:
+) -> list[FrameRow]:
     """The task: open the files read-only and score ``uids`` as a local run does, on one thread."""
-    from softprop_data.metrics.distances import limit_openmp_this_thread
-    from softprop_data.scoring.labels import open_scored_dataset
-    from softprop_data.scoring.score import _jobs, _rows
-    from softprop_data.scoring.submission import open_submission
-
     limit_openmp_this_thread()
     with open_scored_dataset(dataset_path, labels_path) as dataset, open_submission(submission_path) as submission:
-        return list(_rows(_jobs(dataset, submission, uids), taus_mm, 1, None))
+        return list(frame_rows(frame_jobs(dataset, submission, uids), taus_mm, 1))

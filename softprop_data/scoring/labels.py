@@ -24,21 +24,18 @@ import h5py
 import numpy as np
 import numpy.typing as npt
 
-from softprop_data.errors import SoftPropError
-from softprop_data.format.reader import SoftPropDataset, attribute_text, open_dataset, open_hdf5
+from softprop_data.format.hdf5 import attribute_text, open_hdf5
+from softprop_data.format.public import PUBLIC_OF_ATTRIBUTE
+from softprop_data.format.reader import SoftPropDataset, open_dataset
 from softprop_data.format.writer import HDF5_LIBVER
 from softprop_data.records.dataset import ExternalView, ViewCloud
-from softprop_data.splits import PUBLIC_OF_ATTRIBUTE
+from softprop_data.scoring.errors import LabelsError
 
 __all__ = ["LabelledDataset", "Labels", "LabelsError", "LabelsHeader", "open_scored_dataset", "write_labels"]
 
 LABELS_SCHEMA = "softprop-labels"
 LABELS_VERSION = "1.0.0"
 _HEADER_FIELDS = ("dataset_name", "dataset_fingerprint", "public_fingerprint", "split_name", "split_sha256", "part")
-
-
-class LabelsError(SoftPropError):
-    """A labels file is malformed or does not belong to the public file it is scored with."""
 
 
 @dataclass(frozen=True)

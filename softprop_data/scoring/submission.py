@@ -26,9 +26,9 @@ import numpy as np
 import numpy.typing as npt
 
 from softprop_data._atomic import temporary_sibling
-from softprop_data.errors import SoftPropError
-from softprop_data.format.reader import attribute_text
+from softprop_data.format.hdf5 import attribute_text
 from softprop_data.format.safety import check_rows, refuse_unsafe
+from softprop_data.scoring.errors import SubmissionError
 
 __all__ = [
     "SUBMISSION_SCHEMA",
@@ -45,10 +45,6 @@ SUBMISSION_VERSION = "1.0.0"
 ALL_VIEWS = "all"
 MAX_POINTS = 200_000_000  # 2.4 GB of float32 xyz: far beyond any benchmark split
 MAX_FRAMES = 10_000_000
-
-
-class SubmissionError(SoftPropError):
-    """A submission file is malformed, unsafe, or does not fit the dataset and split."""
 
 
 @dataclass(frozen=True)

@@ -1,70 +1,26 @@
-"""Write a simulation straight to a softprop dataset, with an optional truth side file."""
+"""Write a simulation straight to a softprop dataset, with an optional truth side file, or its clock truth."""
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
-from typing import Any
 
-import h5py
-import numpy as np
-import numpy.typing as npt
+from softprop_data.format.truth import FrameTruthSink, FrameTruthWriter, SensorClockTruth, frame_truth_file
+from softprop_data.format.truth import write_clock_truth as write_clock_truth_file
+from softprop_data.format.writer import DatasetWriter
+from softprop_data.simulate.simulator import Simulation
 
-from softprop_data._atomic import atomic_destination
-from softprop_data.format.writer import HDF5_LIBVER, DatasetWriter
-from softprop_data.simulate.simulator import Simulation, TruthSink
+__all__ = ["CLOCK_TRUTH_FILE", "TRUTH_SUFFIX", "frame_truth_path", "write_clock_truth", "write_dataset"]
 
-__all__ = ["CLOCK_TRUTH_FILE", "write_clock_truth", "write_dataset"]
+TRUTH_SUFFIX = ".truth.h5"
+CLOCK_TRUTH_FILE = "truth.h5"
 
 
-class _TruthWriter:
-    """Full deformed surfaces and per-pixel occlusion masks per frame, for tests of later stages.
-
-    Layout: ``/faces`` (T, 3); per session ``/<session>/vertices`` (F, V, 3) float32 mm in the
-    body frame, and ``/<session>/occlusion/<view>`` (F, Hd, Wd) bool (body hidden by a hand),
-    all-false where the view was absent.
-    """
-
-    def __init__(self, file: h5py.File, simulation: Simulation) -> None:
-        self.file = file
-        self.simulation = simulation
-        file.create_dataset("faces", data=simulation.body.rest.faces)
-        file.attrs["body"] = simulation.body.name
-        file.attrs["config_sha256"] = simulation.config.sha256()
-
-    def session(self, index: int) -> TruthSink:
-        simulation = self.simulation
-        frames = simulation.frame_counts[index]
-        group = self.file.create_group(simulation.session_ids[index])
-        vertices = group.create_dataset(
-            "vertices",
-            shape=(frames, *simulation.body.rest.vertices.shape),
-            dtype=np.float32,
-            chunks=(1, *simulation.body.rest.vertices.shape),
-            compression="gzip",
-            compression_opts=1,
-        )
-        masks = {
-            view.name: group.create_dataset(
-                f"occlusion/{view.name}",
-                shape=(frames, view.resolution[1], view.resolution[0]),
-                dtype=bool,
-                chunks=(1, view.resolution[1], view.resolution[0]),
-                compression="gzip",
-                compression_opts=1,
-            )
-            for view in simulation.views
-        }
-
-        def record(
-            frame: int, deformed: npt.NDArray[np.floating[Any]], occlusion: dict[str, npt.NDArray[np.bool_]]
-        ) -> None:
-            vertices[frame] = deformed
-            for name, mask in occlusion.items():
-                masks[name][frame] = mask
-
-        return record
+def frame_truth_path(dataset: Path) -> Path:
+    """Where the frame truth of ``dataset`` goes: ``<dataset>.truth.h5`` beside it."""
+    return dataset.with_name(dataset.name + TRUTH_SUFFIX)
 
 
 def write_dataset(
@@ -73,9 +29,13 @@ def write_dataset(
     *,
     image_encoding: str = "raw",
     truth_path: str | os.PathLike[str] | None = None,
+    overwrite: bool = False,
     progress: Callable[[int], None] | None = None,
 ) -> Path:
-    """Simulate every session into ``path`` (and the truth side file into ``truth_path``), atomically."""
+    """Simulate every session into ``path`` (and the truth side file into ``truth_path``), atomically.
+
+    An existing ``path`` is refused unless ``overwrite``.
+    """
     destination = Path(path)
     writer = DatasetWriter(
         destination,
@@ -86,23 +46,31 @@ def write_dataset(
         source=simulation.source(),
         image_encoding=image_encoding,  # type: ignore[arg-type]
         compression_level=1,  # deflate level 1 keeps most of the ratio at a fraction of level 4's time
+        overwrite=overwrite,
     )
-    if truth_path is None:
-        with writer:
-            _write_sessions(simulation, writer, None, progress)
-        return destination
-    with atomic_destination(Path(truth_path)) as temporary, h5py.File(temporary, "w", libver=HDF5_LIBVER) as truth_file:
-        truth = _TruthWriter(truth_file, simulation)
-        with writer:
-            _write_sessions(simulation, writer, truth, progress)
+    truth: contextlib.AbstractContextManager[FrameTruthWriter | None] = contextlib.nullcontext()
+    if truth_path is not None:
+        body = simulation.body
+        truth = frame_truth_file(Path(truth_path), body.rest.faces, body.name, simulation.config.sha256())
+    with truth as truth_writer, writer:
+        _write_sessions(simulation, writer, truth_writer, progress)
     return destination
 
 
+def _session_truth(simulation: Simulation, truth: FrameTruthWriter, index: int) -> FrameTruthSink:
+    views = {view.name: view.resolution for view in simulation.views}
+    shape = simulation.body.rest.vertices.shape
+    return truth.session(simulation.session_ids[index], simulation.frame_counts[index], (shape[0], shape[1]), views)
+
+
 def _write_sessions(
-    simulation: Simulation, writer: DatasetWriter, truth: _TruthWriter | None, progress: Callable[[int], None] | None
+    simulation: Simulation,
+    writer: DatasetWriter,
+    truth: FrameTruthWriter | None,
+    progress: Callable[[int], None] | None,
 ) -> None:
     for index in range(simulation.config.sessions):
-        record = truth.session(index) if truth is not None else None
+        record = _session_truth(simulation, truth, index) if truth is not None else None
         with writer.session(simulation.session_info(index)) as session:
             for frame in simulation.frames(index, record):
                 session.append(frame)
@@ -110,30 +78,20 @@ def _write_sessions(
                     progress(1)
 
 
-CLOCK_TRUTH_FILE = "truth.h5"
-
-
 def write_clock_truth(simulation: Simulation, path: Path) -> None:
-    """The exact timing an export hides: per session and sensor, each stamp and its true capture time.
-
-    Layout: ``/<session>/<sensor>/stamp_ns`` and ``/<session>/<sensor>/true_ns`` (int64, in
-    message order), with the sensor's clock model as attributes (``offset_ns``, ``jitter_ns``,
-    ``drop_rate``); the root carries the simulator configuration's sha256.
-    """
+    """The exact timing an export hides: per session and sensor, each stamp and its true capture time."""
     config = simulation.config
-    with h5py.File(path, "w", libver=HDF5_LIBVER) as file:
-        file.attrs["config_sha256"] = config.sha256()
-        file.attrs["rate_hz"] = config.rate_hz
-        for index, session_id in enumerate(simulation.session_ids):
-            for sensor, times in simulation.clock_truth(index).items():
-                group = file.create_group(f"{session_id}/{sensor}")
-                group.create_dataset("stamp_ns", data=np.asarray(times["stamp_ns"], dtype=np.int64))
-                group.create_dataset("true_ns", data=np.asarray(times["true_ns"], dtype=np.int64))
-                clock = (
-                    config.internal_clock
-                    if sensor in {camera.name for camera in simulation.cameras}
-                    else config.kinect_clock
-                )
-                group.attrs["offset_ns"] = clock.offset_ns
-                group.attrs["jitter_ns"] = clock.jitter_ns
-                group.attrs["drop_rate"] = clock.drop_rate
+    write_clock_truth_file(path, config.sha256(), config.rate_hz, _clock_truths(simulation))
+
+
+def _clock_truths(simulation: Simulation) -> Iterator[tuple[str, Mapping[str, SensorClockTruth]]]:
+    config = simulation.config
+    cameras = {camera.name for camera in simulation.cameras}
+    for index, session_id in enumerate(simulation.session_ids):
+        sensors = {}
+        for sensor, times in simulation.clock_truth(index).items():
+            clock = config.internal_clock if sensor in cameras else config.kinect_clock
+            sensors[sensor] = SensorClockTruth(
+                times["stamp_ns"], times["true_ns"], clock.offset_ns, clock.jitter_ns, clock.drop_rate
+            )
+        yield session_id, sensors

@@ -6,23 +6,33 @@ is sized like the balloon. The official split is by session: the last session is
 part, so no test frame has a neighbouring frame of the same session in training.
 
 ``scale`` makes a smaller version of the same preset (same body, seed, sessions and sizes,
-fewer frames per session), which is what the demo and the tests run.
+fewer frames per session), which is what the demo and the tests run. ``requested_config`` holds
+the rules of ``softprop-data simulate``: what a preset fixes and what may override it.
+``softprop_data.splits.official_split`` writes a preset's official split.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
-from collections.abc import Callable
+from collections.abc import Collection
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, TypedDict
 
 from softprop_data.simulate.simulator import DEFAULT_IMAGE_SIZE, SimulationConfig, SimulationError
 
-__all__ = ["PRESETS", "OfficialSplit", "Preset", "get_preset", "official_split"]
+__all__ = [
+    "PRESETS",
+    "PRESET_FIXES",
+    "Preset",
+    "Rendering",
+    "SimulationUsageError",
+    "get_preset",
+    "requested_config",
+]
 
 BodyName = Literal["balloon", "toy", "finger"]
+PRESET_FIXES = ("body", "frames", "sessions", "seed")
+"""What a preset fixes; only a smaller ``scale`` of it, and rendering options, may change."""
 
 
 @dataclass(frozen=True)
@@ -58,7 +68,7 @@ class Preset:
 
     def config(self, scale: float = 1.0, **overrides: Any) -> SimulationConfig:
         """The simulator configuration of this preset at ``scale``; ``overrides`` replace rendering options."""
-        fixed = {"body", "frames", "sessions", "seed"} & set(overrides)
+        fixed = set(PRESET_FIXES) & set(overrides)
         if fixed:
             raise SimulationError(
                 f"preset {self.name} fixes {', '.join(sorted(fixed))}; use scale for a smaller version"
@@ -83,50 +93,34 @@ def check_scale(scale: float) -> None:
         raise SimulationError(f"scale {scale} is outside (0, 1]; give e.g. 0.01 for a small version of the preset")
 
 
-_DEFAULT_IMAGE = (DEFAULT_IMAGE_SIZE, DEFAULT_IMAGE_SIZE)
-_KINECT = (320, 240)
+def _v1(
+    name: str, body: BodyName, *, frames_per_session: int, seed: int, occluders: str, paper_frames: int | None = None
+) -> Preset:
+    """A v1 preset: four sessions, the last one the test part, default internal images, one Kinect-sized view."""
+    return Preset(
+        name=name,
+        body=body,
+        sessions=4,
+        frames_per_session=frames_per_session,
+        seed=seed,
+        image_size=(DEFAULT_IMAGE_SIZE, DEFAULT_IMAGE_SIZE),
+        depth_size=(320, 240),
+        views=1,
+        occluders=occluders,
+        test_sessions=("s04",),
+        paper_frames=paper_frames,
+    )
+
+
+_HANDS = "1 to 3 hands with forearms per session (compliant deformation)"
+_FREE = "none (free deformation)"
 
 PRESETS: dict[str, Preset] = {
     preset.name: preset
     for preset in (
-        Preset(
-            name="toy-v1",
-            body="toy",
-            sessions=4,
-            frames_per_session=1750,
-            seed=2,
-            image_size=_DEFAULT_IMAGE,
-            depth_size=_KINECT,
-            views=1,
-            occluders="none (free deformation)",
-            test_sessions=("s04",),
-            paper_frames=7000,
-        ),
-        Preset(
-            name="balloon-v1",
-            body="balloon",
-            sessions=4,
-            frames_per_session=800,
-            seed=1,
-            image_size=_DEFAULT_IMAGE,
-            depth_size=_KINECT,
-            views=1,
-            occluders="1 to 3 hands with forearms per session (compliant deformation)",
-            test_sessions=("s04",),
-            paper_frames=3200,
-        ),
-        Preset(
-            name="finger-v1",
-            body="finger",
-            sessions=4,
-            frames_per_session=800,
-            seed=3,
-            image_size=_DEFAULT_IMAGE,
-            depth_size=_KINECT,
-            views=1,
-            occluders="none (free deformation)",
-            test_sessions=("s04",),
-        ),
+        _v1("toy-v1", "toy", frames_per_session=1750, seed=2, occluders=_FREE, paper_frames=7000),
+        _v1("balloon-v1", "balloon", frames_per_session=800, seed=1, occluders=_HANDS, paper_frames=3200),
+        _v1("finger-v1", "finger", frames_per_session=800, seed=3, occluders=_FREE),
     )
 }
 
@@ -138,50 +132,49 @@ def get_preset(name: str) -> Preset:
         raise SimulationError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}") from None
 
 
-@dataclass(frozen=True)
-class OfficialSplit:
-    """What ``official_split`` wrote: the manifest's path and sha256, and whether the data is the full preset."""
-
-    path: Path
-    sha256: str
-    manifest: Any  # softprop_data.splits.SplitManifest
-    full_size: bool
+class SimulationUsageError(SimulationError):
+    """Options that a preset fixes, or that need one, or that contradict each other (the CLI exits 2)."""
 
 
-def official_split(
-    dataset_path: str | os.PathLike[str],
-    preset: str | Preset,
-    output: str | os.PathLike[str],
+class Rendering(TypedDict, total=False):
+    """How the rig renders, which options typed out may change in a preset."""
+
+    views: int
+    image_size: tuple[int, int]
+    depth_size: tuple[int, int]
+    fov_deg: float | None
+
+
+def requested_config(
+    preset: str | None,
     *,
-    progress: Callable[[int], None] | None = None,
-) -> OfficialSplit:
-    """Write the preset's official split manifest of the dataset (any scale of the preset) to ``output``."""
-    from softprop_data.format.reader import attribute_text, open_dataset, open_hdf5
-    from softprop_data.splits import SplitError, make_split, write_manifest
+    body: str | None,
+    scale: float,
+    frames: int,
+    sessions: int,
+    seed: int,
+    rendering: Rendering,
+    given: Collection[str],
+) -> SimulationConfig:
+    """The configuration of what the user asked for; ``given`` names the options typed out (the rest are defaults).
 
-    chosen = get_preset(preset) if isinstance(preset, str) else preset
-    dataset_path = Path(dataset_path)
-    with open_dataset(dataset_path) as dataset:
-        if dataset.body.name != chosen.body:
-            raise SplitError(
-                f"{dataset_path}: body {dataset.body.name!r} is not preset {chosen.name}'s {chosen.body!r}; "
-                f"simulate it with softprop-data simulate --preset {chosen.name}"
+    Without a preset, ``body`` with its own frames, sessions and seed. A preset fixes those four; its ``scale``
+    makes a smaller version, and the rendering options typed out override the preset's.
+    """
+    if preset is None:
+        if body is None:
+            raise SimulationUsageError("give --body balloon|toy|finger, or --preset NAME")
+        if "scale" in given:
+            raise SimulationUsageError("--scale needs --preset; without one, give --frames")
+        if frames < sessions:
+            raise SimulationUsageError(
+                f"--frames {frames} cannot fill --sessions {sessions}; give at least one frame per session"
             )
-        missing = [session for session in chosen.test_sessions if session not in dataset.sessions]
-        if missing:
-            raise SplitError(
-                f"{dataset_path}: has no session {', '.join(missing)}, the test part of preset {chosen.name}; "
-                f"its sessions are {', '.join(dataset.sessions)}"
-            )
-    with open_hdf5(dataset_path) as file:
-        full_size = attribute_text(file.attrs.get("source_sha256", "")) == chosen.config().sha256()
-    manifest = make_split(
-        dataset_path,
-        chosen.split_method,
-        seed=chosen.seed,
-        test_sessions=chosen.test_sessions,
-        name=f"{chosen.name}-official",
-        progress=progress,
-    )
-    destination = Path(output)
-    return OfficialSplit(destination, write_manifest(manifest, destination), manifest, full_size)
+        return SimulationConfig(body, frames=frames, sessions=sessions, seed=seed, **rendering)  # type: ignore[arg-type]
+    fixed = [f"--{name}" for name in PRESET_FIXES if name in given]
+    if fixed:
+        pronoun = "it" if len(fixed) == 1 else "them"
+        raise SimulationUsageError(
+            f"--preset {preset} fixes {', '.join(fixed)}; leave {pronoun} out (--scale makes a smaller version)"
+        )
+    return get_preset(preset).config(scale, **{key: value for key, value in rendering.items() if key in given})

@@ -8,7 +8,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Literal
 
-from softprop_data.simulate.dataset import CLOCK_TRUTH_FILE, write_clock_truth, write_dataset
+from softprop_data._atomic import refuse_existing
+from softprop_data.errors import OutputExistsError
+from softprop_data.simulate.dataset import CLOCK_TRUTH_FILE, frame_truth_path, write_clock_truth, write_dataset
 from softprop_data.simulate.simulator import Simulation, SimulationConfig
 
 __all__ = ["FORMATS", "OutputFormat", "simulate"]
@@ -27,19 +29,25 @@ def simulate(
     image_encoding: str = "raw",
     progress: Callable[[int], None] | None = None,
 ) -> Path:
-    """Simulate ``config`` into ``output``.
+    """Simulate ``config`` into ``output``; an existing output is refused unless ``overwrite``.
 
     ``hdf5`` writes a softprop dataset of exactly synchronised frames (and, with ``truth``, the
     full deformed surfaces and occlusion masks in ``<output>.truth.h5``). The other formats write
     the streams a real rig would have recorded, with a mapping file beside them and the exact
     stamps and capture times in ``truth.h5``.
     """
-    simulation = Simulation(config)
     destination = Path(output)
+    truth_path = frame_truth_path(destination) if truth and fmt == "hdf5" else None
+    _refuse_existing(destination, truth_path, fmt, overwrite)
+    simulation = Simulation(config)
     if fmt == "hdf5":
-        truth_path = destination.with_name(destination.name + ".truth.h5") if truth else None
         return write_dataset(
-            simulation, destination, image_encoding=image_encoding, truth_path=truth_path, progress=progress
+            simulation,
+            destination,
+            image_encoding=image_encoding,
+            truth_path=truth_path,
+            overwrite=overwrite,
+            progress=progress,
         )
     from softprop_data.simulate.export import export_recording
 
@@ -54,3 +62,11 @@ def simulate(
         progress=progress,
         side_files={CLOCK_TRUTH_FILE: functools.partial(write_clock_truth, simulation)},
     )
+
+
+def _refuse_existing(destination: Path, truth_path: Path | None, fmt: OutputFormat, overwrite: bool) -> None:
+    refuse_existing(destination, overwrite)
+    if fmt == "hdf5" and destination.is_dir():
+        raise OutputExistsError(f"{destination} is a folder; give a file name for --format hdf5")
+    if truth_path is not None:
+        refuse_existing(truth_path, overwrite)

@@ -15,15 +15,16 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
-from typing import Any, Literal
+from typing import Any, Literal, TypedDict
 
 import numpy as np
 import numpy.typing as npt
 
 from softprop_data.errors import SoftPropError
+from softprop_data.format.truth import FrameTruthSink
 from softprop_data.records.dataset import (
     Body,
     BodyPose,
@@ -58,10 +59,10 @@ __all__ = [
     "MIN_DEPTH_SIZE",
     "MIN_IMAGE_SIZE",
     "ClockModel",
+    "ClockTimes",
     "Simulation",
     "SimulationConfig",
     "SimulationError",
-    "TruthSink",
 ]
 
 DEFAULT_IMAGE_SIZE = 64
@@ -71,8 +72,11 @@ MIN_DEPTH_SIZE = 16
 _SESSION_EPOCH = datetime(2026, 3, 2, 9, 0, tzinfo=timezone.utc)
 
 
-TruthSink = Callable[[int, npt.NDArray[np.floating[Any]], dict[str, npt.NDArray[np.bool_]]], None]
-"""Receives, per exact frame: its index, the deformed vertices, and occlusion masks per view."""
+class ClockTimes(TypedDict):
+    """One sensor's stamps in a session and the true capture time of each, in ns."""
+
+    stamp_ns: list[int]
+    true_ns: list[int]
 
 
 class SimulationError(SoftPropError):
@@ -86,6 +90,10 @@ class ClockModel:
     offset_ns: int = 0
     jitter_ns: float = 0.0
     drop_rate: float = 0.0
+
+    def stamp(self, start_ns: int, true_s: float, rng: np.random.Generator) -> int:
+        """The stamp of a capture at ``true_s`` seconds into a session that started at ``start_ns``."""
+        return start_ns + round(true_s * 1e9) + self.offset_ns + round(rng.normal(0, self.jitter_ns))
 
 
 @dataclass(frozen=True)
@@ -297,7 +305,7 @@ class Simulation:
     def frames(
         self,
         index: int,
-        truth: TruthSink | None = None,
+        truth: FrameTruthSink | None = None,
     ) -> Iterator[Frame]:
         """Session ``index`` as exactly synchronised frames; ``truth`` receives (frame, vertices, occlusion masks)."""
         signals = self._signals(index)
@@ -355,12 +363,7 @@ class Simulation:
             for camera_index in range(len(self.cameras)):
                 if rng.random() < config.internal_clock.drop_rate:
                     continue
-                stamp = (
-                    start
-                    + round(true_s * 1e9)
-                    + config.internal_clock.offset_ns
-                    + round(rng.normal(0, config.internal_clock.jitter_ns))
-                )
+                stamp = config.internal_clock.stamp(start, true_s, rng)
                 events.append((stamp, len(events), "internal", camera_index, true_s))
         phase = 0.37 / config.kinect_rate_hz  # the Kinects are not triggered with the cameras
         capture = 0
@@ -369,12 +372,7 @@ class Simulation:
             capture += 1
             if rng.random() < config.kinect_clock.drop_rate:
                 continue
-            stamp = (
-                start
-                + round(true_s * 1e9)
-                + config.kinect_clock.offset_ns
-                + round(rng.normal(0, config.kinect_clock.jitter_ns))
-            )
+            stamp = config.kinect_clock.stamp(start, true_s, rng)
             events.append((stamp, len(events), "external", view_index, true_s))
         events.sort()
         return events
@@ -419,13 +417,13 @@ class Simulation:
             yield DepthMessage(f"{view.name}/depth", stamp, view.name, capture.depth, view.depth_scale_mm)
             yield ImageMessage(f"{view.name}/color", stamp, view.name, capture.color)
 
-    def clock_truth(self, index: int) -> dict[str, Any]:
+    def clock_truth(self, index: int) -> dict[str, ClockTimes]:
         """Per sensor: the stamps and the true capture times of session ``index`` (for converter tests)."""
-        truth: dict[str, dict[str, list[int]]] = {}
+        truth: dict[str, ClockTimes] = {}
         start = self.session_start_ns(index)
         for stamp, _, kind, sensor, true_s in self._schedule(index):
             name = self.cameras[sensor].name if kind == "internal" else self.views[sensor].name
-            entry = truth.setdefault(name, {"stamp_ns": [], "true_ns": []})
+            entry = truth.setdefault(name, ClockTimes(stamp_ns=[], true_ns=[]))
             entry["stamp_ns"].append(stamp)
             entry["true_ns"].append(start + round(true_s * 1e9))
         return truth

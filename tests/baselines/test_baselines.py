@@ -56,7 +56,8 @@ def test_the_command_reports_runtime_and_stored_floats(toy: dict[str, Path]) -> 
 
 
 def test_knn_returns_the_training_cloud_for_a_training_image(toy: dict[str, Path]) -> None:
-    from softprop_data.baselines.knn import fit_knn, knn_stored_floats, thumbnail_features
+    from softprop_data.baselines.knn import fit_knn, knn_stored_floats
+    from softprop_data.features import thumbnail_features
     from softprop_data.format import open_dataset
 
     with open_dataset(toy["dataset"]) as dataset:

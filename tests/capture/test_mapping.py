@@ -17,17 +17,17 @@ from softprop_data.capture.mapping import (
     BodyPoseMapping,
     CameraMapping,
     CaptureMapping,
-    RegistrationMapping,
     SessionMapping,
     SourceMapping,
     StreamMapping,
     SyncMapping,
     TagMapping,
     ViewMapping,
-    read_mapping,
-    write_mapping,
 )
+from softprop_data.capture.mapping_reader import read_mapping
+from softprop_data.capture.mapping_writer import write_mapping
 from softprop_data.errors import SchemaError, VersionError
+from softprop_data.records.dataset import Registration
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -60,12 +60,12 @@ def mapping(**changes: object) -> CaptureMapping:
                 "/kinect1/depth",
                 "/kinect1/camera_info",
                 rigid(2.0, (400.0, 0.0, -300.0)),
-                RegistrationMapping("icp", 0.93, 1.25),
+                Registration("icp", 0.93, 1.25),
                 0.5,
                 color="/kinect1/color",
                 extrinsics="/tf_static",
             ),
-            ViewMapping("kinect0", "/k0/depth", "/k0/info", np.eye(4), RegistrationMapping("calibration")),
+            ViewMapping("kinect0", "/k0/depth", "/k0/info", np.eye(4), Registration("calibration")),
         ),
         "sessions": (
             SessionMapping("s02", "s02", "compliant", "bob", "2026-01-03", "second", {"hands": [1, 2]}, {"x": 1}),

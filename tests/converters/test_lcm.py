@@ -23,8 +23,7 @@ from softprop_data.records.messages import (
     Message,
     PoseMessage,
 )
-from softprop_data.simulate.export import export_recording
-from softprop_data.simulate.export._lcm import lcm_channel
+from softprop_data.simulate.export import export_recording, lcm_channel
 from softprop_data.simulate.run import simulate
 from softprop_data.simulate.simulator import Simulation, SimulationConfig
 

@@ -12,8 +12,8 @@ import pytest
 from click.testing import CliRunner
 
 from softprop_data.cli import main
-from softprop_data.converters import ConvertOptions, convert
-from softprop_data.errors import ConversionError
+from softprop_data.converters import ConvertOptions, ExportInspection, convert, inspect_path
+from softprop_data.errors import ConversionError, OutputExistsError
 from softprop_data.format import open_dataset, validate
 from softprop_data.simulate import SimulationConfig, simulate
 
@@ -93,6 +93,24 @@ def test_convert_prints_the_sync_report_and_refuses_an_existing_output(
     assert "sync on" in first.output and "skew median" in first.output
     again = CliRunner().invoke(main, ["convert", str(exports["raw"]), "-o", str(output)])
     assert again.exit_code == 2
+    assert f"error: {output} already exists; pass --overwrite to replace it" in again.output
+
+
+def test_convert_refuses_an_existing_output_unless_it_may_overwrite(exports: dict[str, Path], tmp_path: Path) -> None:
+    output = tmp_path / "out.h5"
+    output.write_bytes(b"the previous dataset")
+    with pytest.raises(OutputExistsError, match="already exists; pass --overwrite to replace it"):
+        convert([exports["raw"]], output)
+    assert output.read_bytes() == b"the previous dataset"
+    assert validate(convert([exports["raw"]], output, overwrite=True).path) == []
+
+
+def test_inspecting_an_export_folder_inspects_each_session_recording(exports: dict[str, Path]) -> None:
+    found = inspect_path(exports["rosbag1"])
+    assert isinstance(found, ExportInspection) and found.mapping == exports["rosbag1"] / "mapping.toml"
+    assert [inspection.path.name for inspection in found.recordings] == ["s01.bag", "s02.bag"]
+    assert all(inspection.kind == "rosbag1" for inspection in found.recordings)
+    assert [entry["path"] for entry in found.to_json()] == [str(inspection.path) for inspection in found.recordings]
 
 
 def test_inspect_lists_topics_and_prints_a_starter_mapping(exports: dict[str, Path]) -> None:

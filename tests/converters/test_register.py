@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from softprop_data.capture.mapping import read_mapping
+from softprop_data.capture.mapping_reader import read_mapping
 from softprop_data.cli import main
 from softprop_data.simulate.geometry import axis_angle, intrinsics_from_fov, look_at, rigid
 from softprop_data.simulate.meshes import TriangleMesh

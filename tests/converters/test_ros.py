@@ -18,7 +18,7 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Rosbag2Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from softprop_data.capture.mapping import read_mapping
+from softprop_data.capture.mapping_reader import read_mapping
 from softprop_data.converters.base import BadMessage, ReaderOptions
 from softprop_data.converters.ros import RosbagReader
 from softprop_data.errors import ConversionError

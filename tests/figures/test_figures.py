@@ -12,6 +12,7 @@ from click.testing import CliRunner
 from matplotlib.image import imread
 
 from softprop_data.cli import main
+from softprop_data.errors import OutputExistsError
 from softprop_data.figures import FigureError, plot_bench, show_frame
 from softprop_data.format.reader import open_dataset
 from softprop_data.scoring.submission import ALL_VIEWS, SubmissionInfo, SubmissionWriter
@@ -53,6 +54,17 @@ def test_a_frame_with_a_prediction_shows_the_error_on_the_rebuilt_colour_image(
     assert drawn.mean_error_mm is not None and 0.0 < drawn.mean_error_mm <= SHIFT_MM + 1e-3
     assert drawn.hausdorff_mm is not None and drawn.hausdorff_mm >= drawn.mean_error_mm
     assert_is_a_drawn_png(drawn.path)
+
+
+def test_an_existing_figure_is_refused_unless_overwrite(balloon: dict[str, Path], tmp_path: Path) -> None:
+    output = tmp_path / "fig.png"
+    output.write_text("keep me")
+    with pytest.raises(OutputExistsError, match="already exists; pass --overwrite"):
+        show_frame(balloon["dataset"], "s01/000000", output)
+    with pytest.raises(OutputExistsError):
+        plot_bench([{"points": 100, "hz": 10.0}], output)
+    assert output.read_text() == "keep me"
+    assert_is_a_drawn_png(show_frame(balloon["dataset"], "s01/000000", output, overwrite=True).path)
 
 
 def test_a_frame_without_a_prediction_shows_images_and_ground_truth(balloon: dict[str, Path], tmp_path: Path) -> None:

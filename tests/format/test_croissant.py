@@ -13,6 +13,7 @@ from builders import header, make_frames
 from click.testing import CliRunner
 
 from softprop_data.cli import main
+from softprop_data.errors import OutputExistsError
 from softprop_data.format import DatasetWriter, SessionInfo
 from softprop_data.format.croissant import CROISSANT_CONTEXT, CardInfo, dataset_card, write_card
 from softprop_data.format.reader import open_dataset
@@ -163,6 +164,22 @@ def test_the_card_command_writes_the_card_and_names_what_it_left_out(dataset_pat
     )
     assert replaced.exit_code == 0, replaced.output
     assert "license" not in json.loads(replaced.output)["missing_recommended"]
+
+
+def test_write_card_refuses_an_existing_output_unless_overwrite_and_always_a_folder(
+    dataset_path: Path, tmp_path: Path
+) -> None:
+    output = tmp_path / "croissant.json"
+    output.write_text("previous")
+    with pytest.raises(OutputExistsError, match=r"croissant\.json already exists; pass --overwrite to replace it"):
+        write_card(dataset_path, output)
+    assert output.read_text() == "previous"
+    write_card(dataset_path, output, overwrite=True)
+    validated(output)
+    with pytest.raises(OutputExistsError, match="is a folder; give a file name"):
+        write_card(dataset_path, tmp_path, overwrite=True)
+    folder = CliRunner().invoke(main, ["card", str(dataset_path), "-o", str(tmp_path), "--overwrite"])
+    assert folder.exit_code == 2 and "is a folder; give a file name" in folder.output
 
 
 @pytest.mark.parametrize("content", [b"not hdf5 at all", b""])

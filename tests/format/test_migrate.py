@@ -13,8 +13,8 @@ import pytest
 from softprop_data.errors import MigrationError
 from softprop_data.format import open_dataset, validate
 from softprop_data.format.fingerprint import fingerprint_of_file
+from softprop_data.format.hdf5 import attribute_list
 from softprop_data.format.migrate import Migration, migrate, migration_chain, register_migration, unregister_migration
-from softprop_data.format.reader import attribute_list
 
 
 def metres_to_millimetres(source: Path, target: Path) -> None:

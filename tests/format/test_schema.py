@@ -8,8 +8,7 @@ from pathlib import Path
 
 import h5py
 
-from softprop_data.format.schema import load_schema, schema_directory, supported_version
-from softprop_data.format.validate import check_schema_document
+from softprop_data.format.schema import check_schema_document, load_schema, schema_directory, supported_version
 
 REPOSITORY_SCHEMAS = Path(__file__).resolve().parents[2] / "schemas"
 

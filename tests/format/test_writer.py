@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from builders import CAMERA_SIZE, SESSIONS, header, make_frames, rigid, write_dataset
 
-from softprop_data.errors import RecordError
+from softprop_data.errors import OutputExistsError, RecordError
 from softprop_data.format import DatasetWriter, EncodedImage, Frame, SessionInfo, ViewCloud, open_dataset, validate
 from softprop_data.format.imagecodec import encode_image
 
@@ -116,10 +116,22 @@ def test_a_failed_rewrite_keeps_the_previous_complete_file(tmp_path: Path) -> No
     before = path.read_bytes()
     bad = make_frames(0, 2, with_pose=False)
     bad[1] = dataclasses.replace(bad[1], time_ns=bad[0].time_ns)
-    with pytest.raises(RecordError), DatasetWriter(path, **header()) as writer:
+    with pytest.raises(RecordError), DatasetWriter(path, overwrite=True, **header()) as writer:
         writer.write_session(SESSIONS[0], bad)
     assert path.read_bytes() == before
     assert sorted(item.name for item in tmp_path.iterdir()) == ["out.h5"]
+
+
+def test_an_existing_destination_is_refused_unless_overwrite_and_then_replaced(tmp_path: Path) -> None:
+    path = tmp_path / "out.h5"
+    path.write_bytes(b"previous")
+    with pytest.raises(OutputExistsError, match=r"out\.h5 already exists; pass --overwrite to replace it"):
+        DatasetWriter(path, **header()).open()
+    assert path.read_bytes() == b"previous"
+    assert sorted(item.name for item in tmp_path.iterdir()) == ["out.h5"]
+    with DatasetWriter(path, overwrite=True, **header()) as writer:
+        writer.write_session(SESSIONS[0], make_frames(0, 2, with_pose=False))
+    assert validate(path) == []
 
 
 def _write_one_frame(tmp_path: Path, frame: Frame) -> None:

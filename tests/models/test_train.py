@@ -35,6 +35,12 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     return {"root": root, "dataset": dataset, "split": split, "run_dir": root / "run", "run": run}
 
 
+def test_the_encoder_projects_to_the_latent_unless_it_is_resnets_own_512() -> None:
+    assert not TrainConfig().project and TrainConfig(latent=64).project
+    assert TrainConfig(latent=512, project=True).project and not TrainConfig(latent=64, project=False).project
+    assert TrainConfig.from_dict(TrainConfig(latent=64).to_dict()) == TrainConfig(latent=64)
+
+
 def test_a_few_training_steps_reduce_the_loss(tiny: dict[str, Any]) -> None:
     data = FrameDataset.from_split(tiny["dataset"], tiny["split"], "train", image_size=16, points_per_view=64)
     batch = collate_frames([data[index] for index in range(4)])
@@ -82,7 +88,7 @@ def test_resume_continues_from_the_last_epoch(tiny: dict[str, Any], tmp_path: Pa
 def test_predict_writes_a_submission_that_score_accepts(tiny: dict[str, Any]) -> None:
     submission = tiny["root"] / "pred.h5"
     summary = predict(tiny["run_dir"], tiny["dataset"], tiny["split"], submission, points=100)
-    assert summary["frames"] == 8 and summary["runtime_ms_per_frame"] > 0
+    assert summary.frames == 8 and summary.runtime_ms_per_frame > 0
     result = score_submission(tiny["dataset"], tiny["split"], submission, tiny["root"] / "scores")
     assert result.results["frames"] == 8 and result.results["hausdorff_mm"]["mean"] > 0
 
@@ -131,6 +137,8 @@ def test_the_commands_train_predict_and_bench(tiny: dict[str, Any], tmp_path: Pa
     )
     assert predicted.exit_code == 0, predicted.output
     assert json.loads(predicted.output)["frames"] == 8
+    refused = runner.invoke(main, ["predict", str(run_dir), dataset, "--split", split, "-o", str(submission)])
+    assert refused.exit_code == 2 and "pass --overwrite" in refused.output
     benched = runner.invoke(main, ["bench", str(run_dir), "--points", "100,400", "--seconds", "0.1", "--json"])
     assert benched.exit_code == 0, benched.output
     rows = json.loads(benched.output)["rows"]

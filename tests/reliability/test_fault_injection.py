@@ -108,7 +108,7 @@ def test_convert_killed_at_ten_random_moments_never_leaves_a_half_written_destin
         states.append((had_previous, status, destination_state(destination, fingerprint)))
         killed_while_writing += bool(partial_siblings(destination))
         # the rerun removes what the killed run left and succeeds
-        result = convert([capture], destination)
+        result = convert([capture], destination, overwrite=True)
         assert result.fingerprint == fingerprint
         assert partial_siblings(destination) == []
     assert killed_while_writing >= 1, "no kill landed while the dataset was being written"
@@ -227,7 +227,7 @@ def test_a_refused_write_raises_storage_error_naming_the_destination(
     monkeypatch.setattr(guarded_file_module.GuardedFile, "_write_through", refuse_after_header)
 
     with pytest.raises(StorageError, match=rf"^{destination}: {reason} \("):
-        write_dataset(destination, frames_per_session=(40, 40))
+        write_dataset(destination, frames_per_session=(40, 40), overwrite=True)
 
     assert sha256(destination) == before
     assert partial_siblings(destination) == []

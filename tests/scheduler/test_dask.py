@@ -120,7 +120,7 @@ def test_a_failing_recording_leaves_the_previous_dataset_and_no_shard_behind(
     output.parent.mkdir()
     output.write_bytes(b"the previous dataset")
     with pytest.raises(ConversionError, match="s02"):
-        convert_sources([broken], output, scheduler=cluster)
+        convert_sources([broken], output, scheduler=cluster, overwrite=True)
     assert output.read_bytes() == b"the previous dataset"
     assert leftovers(output.parent) == []
 

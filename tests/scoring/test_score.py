@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from softprop_data.cli import main
 from softprop_data.format import open_dataset
 from softprop_data.scoring import SubmissionError, SubmissionInfo, SubmissionWriter
 from softprop_data.scoring import submission as submission_module
+from softprop_data.scoring.rows import limit_openmp
 from softprop_data.scoring.score import score_submission
 from softprop_data.simulate import SimulationConfig, simulate
 from softprop_data.splits import make_split, write_manifest
@@ -73,6 +75,26 @@ def test_scoring_the_ground_truth_gives_zero_hausdorff_and_full_f_score(
         rows[0]
     )
     assert (output / "hausdorff_histogram.png").stat().st_size > 0
+
+
+def test_the_returned_results_are_the_results_file_and_name_the_plots(
+    setup: dict[str, Path | str], tmp_path: Path
+) -> None:
+    output = tmp_path / "out"
+    scored = score_submission(setup["dataset"], setup["split"], write_submission(setup, tmp_path / "gt.h5"), output)
+    assert scored.results == json.loads((output / "results.json").read_text())
+    assert scored.scores.plots == ("hausdorff_histogram.png", "hausdorff_by_session.png")
+    assert list(scored.results)[-3:] == ["frames", "scored_frame_views", "plots"]
+    assert scored.scores.frames == scored.results["frames"] and "visible_hausdorff_mm" in scored.scores.metrics
+
+
+def test_scoring_limits_openmp_unless_a_thread_count_was_chosen(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    limit_openmp()
+    assert os.environ["OMP_NUM_THREADS"] == "3"
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    limit_openmp()
+    assert os.environ["OMP_NUM_THREADS"] == "1"
 
 
 def test_a_shifted_prediction_scores_the_shift(setup: dict[str, Path | str], tmp_path: Path) -> None:

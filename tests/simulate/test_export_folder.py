@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from simulate.export_builders import SHA, STREAMS, T_WORLD_KINECT, by_stream, rig, session, sessions
 
-from softprop_data.capture.mapping import read_mapping
+from softprop_data.capture.mapping_reader import read_mapping
 from softprop_data.capture.ply import read_ply
 from softprop_data.errors import ConversionError, SoftPropError
 from softprop_data.records.messages import DepthMessage, ImageMessage, Message

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from simulate.export_builders import SHA, by_stream, rig, sessions
 
-from softprop_data.capture.mapping import read_mapping
+from softprop_data.capture.mapping_reader import read_mapping
 from softprop_data.lcmtypes.softprop import camera_info_t, cloud_t, depth_t, image_t, pose_t
 from softprop_data.records.messages import EncodedImage
 from softprop_data.simulate.export import export_recording

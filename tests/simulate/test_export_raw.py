@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from simulate.export_builders import SHA, STREAMS, by_stream, rig, sessions
 
-from softprop_data.capture.mapping import read_mapping
+from softprop_data.capture.mapping_reader import read_mapping
 from softprop_data.capture.ply import read_ply
 from softprop_data.records.messages import EncodedImage
 from softprop_data.simulate.export import export_recording

@@ -14,7 +14,7 @@ from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.typesys import Stores, get_typestore
 from simulate.export_builders import SHA, by_stream, decode_png, matrix_from, rig, sessions
 
-from softprop_data.capture.mapping import read_mapping
+from softprop_data.capture.mapping_reader import read_mapping
 from softprop_data.records.messages import EncodedImage
 from softprop_data.simulate.export import export_recording
 

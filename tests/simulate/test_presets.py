@@ -12,9 +12,9 @@ from click.testing import CliRunner
 from softprop_data.cli import main
 from softprop_data.format import validate
 from softprop_data.format.reader import open_dataset
-from softprop_data.simulate import SimulationError
-from softprop_data.simulate.presets import PRESETS, get_preset, official_split
-from softprop_data.splits import read_manifest
+from softprop_data.simulate import SimulationConfig, SimulationError
+from softprop_data.simulate.presets import PRESETS, Rendering, SimulationUsageError, get_preset, requested_config
+from softprop_data.splits import official_split, read_manifest
 
 SMALL = 0.003  # 2 balloon frames a session: the same preset, in about a second
 
@@ -69,6 +69,40 @@ def test_the_library_refuses_to_override_what_a_preset_fixes() -> None:
     assert PRESETS["balloon-v1"].config(depth_size=(48, 36)).depth_size == (48, 36)
     with pytest.raises(SimulationError, match="toy-v1"):
         get_preset("toy-v9")
+
+
+RENDERING = Rendering(views=1, image_size=(64, 64), depth_size=(48, 36), fov_deg=None)
+
+
+def requested(preset: str | None, given: set[str], **options: object) -> SimulationConfig:
+    values: dict[str, object] = {"body": None, "scale": 1.0, "frames": 400, "sessions": 4, "seed": 0}
+    values.update(options)
+    return requested_config(preset, rendering=RENDERING, given=given, **values)  # type: ignore[arg-type]
+
+
+def test_the_simulate_rules_let_typed_out_rendering_options_override_a_preset() -> None:
+    config = requested("balloon-v1", {"scale", "depth_size"}, scale=SMALL)
+    assert config == PRESETS["balloon-v1"].config(SMALL, depth_size=(48, 36))
+    assert requested(None, {"body", "frames"}, body="toy", frames=6, sessions=2, seed=3) == SimulationConfig(
+        "toy", frames=6, sessions=2, seed=3, **RENDERING
+    )
+
+
+@pytest.mark.parametrize(
+    ("preset", "given", "options", "message"),
+    [
+        ("balloon-v1", {"seed"}, {}, "fixes --seed; leave it out"),
+        ("balloon-v1", {"body", "frames"}, {"body": "balloon"}, "fixes --body, --frames; leave them out"),
+        (None, set(), {}, "give --body"),
+        (None, {"body", "scale"}, {"body": "toy"}, "--scale needs --preset"),
+        (None, {"body", "sessions"}, {"body": "toy", "frames": 2, "sessions": 3}, "cannot fill --sessions 3"),
+    ],
+)
+def test_the_simulate_rules_refuse_what_a_preset_fixes_or_options_that_clash(
+    preset: str | None, given: set[str], options: dict[str, object], message: str
+) -> None:
+    with pytest.raises(SimulationUsageError, match=message):
+        requested(preset, given, **options)
 
 
 def test_the_same_preset_and_scale_give_the_same_fingerprint(small_balloon: Path, tmp_path: Path) -> None:

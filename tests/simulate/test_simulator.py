@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
+from softprop_data.errors import OutputExistsError
 from softprop_data.format import open_dataset, validate
 from softprop_data.records.messages import ImageMessage
 from softprop_data.simulate import Simulation, SimulationConfig, SimulationError, simulate
@@ -65,6 +66,21 @@ def test_source_date_epoch_makes_the_bytes_identical(tmp_path: Path, monkeypatch
     assert first.read_bytes() == second.read_bytes()
     with h5py.File(first) as file:
         assert file.attrs["created_utc"] == "2023-11-14T22:13:20.000000Z"
+
+
+def test_an_existing_dataset_or_truth_file_is_refused_unless_overwrite(tmp_path: Path) -> None:
+    config, path = small("finger", frames=2, sessions=1), tmp_path / "f.h5"
+    truth = tmp_path / "f.h5.truth.h5"
+    truth.write_text("keep me")
+    with pytest.raises(OutputExistsError, match=r"f\.h5\.truth\.h5 already exists; pass --overwrite"):
+        simulate(config, path, truth=True)
+    assert not path.exists() and truth.read_text() == "keep me"
+    simulate(config, path, truth=True, overwrite=True)
+    assert h5py.is_hdf5(truth) and validate(path) == []
+    with pytest.raises(OutputExistsError, match="already exists"):
+        simulate(config, path)
+    with pytest.raises(OutputExistsError, match="is a folder"):
+        simulate(config, tmp_path, overwrite=True)
 
 
 def test_two_views_alternate_so_each_frame_has_exactly_one(tmp_path: Path) -> None:

@@ -1,0 +1,158 @@
+"""Command: ``split`` (a dataset into parts, with the leakage report) and ``split show`` (a manifest)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import click
+
+from softprop_data.commands.common import (
+    NEW_FILE,
+    given_options,
+    json_option,
+    overwrite_option,
+    print_json,
+    progress,
+    seed_option,
+)
+from softprop_data.simulate.presets import PRESETS
+from softprop_data.splits.methods import METHODS
+
+if TYPE_CHECKING:
+    from softprop_data.splits import SplitManifest
+
+__all__ = ["COMMANDS"]
+
+_SPLIT_OPTIONS = ("method", "seed", "ratio", "val_ratio", "test_sessions", "fold", "folds", "by", "block_s", "gap_ms")
+
+
+@click.command("split")
+@click.argument("target", metavar="DATASET|show")
+@click.argument("manifest", required=False, type=NEW_FILE)
+@click.option(
+    "--method",
+    type=click.Choice(list(METHODS)),
+    default="session",
+    show_default=True,
+    help="How frames are assigned to parts.",
+)
+@seed_option("Salt of the stable assignment.")
+@click.option("--ratio", default="5:1", show_default=True, help="train:test, e.g. 5:1.")
+@click.option(
+    "--val-ratio", type=float, default=0.0, show_default=True, help="Share of all frames for a validation part."
+)
+@click.option("--test-sessions", multiple=True, help="session: these sessions are the test part (repeatable).")
+@click.option(
+    "--fold",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="session/kfold: which fold is the test part.",
+)
+@click.option("--folds", type=click.IntRange(min=2), default=5, show_default=True, help="kfold: how many folds.")
+@click.option(
+    "--by", "by", default="deformation", show_default=True, help="stratified: the session attribute to stratify by."
+)
+@click.option(
+    "--block-s",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=5.0,
+    show_default=True,
+    help="temporal/kfold: block length in seconds.",
+)
+@click.option(
+    "--gap-ms",
+    type=click.FloatRange(min=0.0),
+    default=0.0,
+    show_default=True,
+    help="temporal/kfold: drop frames this close to another part.",
+)
+@click.option("--name", help="The split's name (default: dataset-method-seed).")
+@click.option(
+    "--preset",
+    type=click.Choice(list(PRESETS)),
+    help="Write the official split of a dataset simulated with this --preset (any --scale); fixes every other option.",
+)
+@click.option("-o", "--output", type=NEW_FILE, help="The manifest to write.")
+@overwrite_option()
+@json_option("Print the manifest summary as JSON.")
+def split(
+    target: str,
+    manifest: Path | None,
+    method: str,
+    seed: int,
+    ratio: str,
+    val_ratio: float,
+    test_sessions: tuple[str, ...],
+    fold: int,
+    folds: int,
+    by: str,
+    block_s: float,
+    gap_ms: float,
+    name: str | None,
+    preset: str | None,
+    output: Path | None,
+    overwrite: bool,
+    as_json: bool,
+) -> None:
+    """Split DATASET into train/test (and val) parts with a leakage report; `split show FILE` prints a manifest."""
+    from softprop_data.splits import SplitOptions, manifest_sha256, read_manifest, write_split
+
+    if target == "show":
+        if manifest is None:
+            raise click.UsageError("split show needs the manifest file")
+        _echo_split(read_manifest(manifest), manifest_sha256(manifest), as_json)
+        return
+    if output is None:
+        raise click.UsageError("give -o split.json")
+    if preset is not None:
+        _official_split(Path(target), preset, output, overwrite, as_json)
+        return
+    try:
+        train_share, test_share = (float(part) for part in ratio.split(":"))
+    except ValueError:
+        raise click.BadParameter(f"{ratio!r} is not TRAIN:TEST, e.g. 5:1", param_hint="--ratio") from None
+    options = SplitOptions((train_share, test_share), val_ratio, test_sessions, fold, folds, by, block_s, gap_ms)
+    written = write_split(
+        Path(target),
+        method,  # type: ignore[arg-type]
+        output,
+        options,
+        seed=seed,
+        name=name,
+        overwrite=overwrite,
+        progress=progress("leakage", None),
+    )
+    _echo_split(written.manifest, written.sha256, as_json, output)
+
+
+def _official_split(dataset: Path, preset: str, output: Path, overwrite: bool, as_json: bool) -> None:
+    from softprop_data.splits import official_split
+
+    given = given_options(*_SPLIT_OPTIONS, "name")
+    mixed = [f"--{name.replace('_', '-')}" for name in (*_SPLIT_OPTIONS, "name") if name in given]
+    if mixed:
+        raise click.UsageError(f"--preset {preset} fixes the split; leave out {', '.join(mixed)}")
+    written = official_split(dataset, preset, output, overwrite=overwrite, progress=progress("leakage", None))
+    _echo_split(written.manifest, written.sha256, as_json, output)
+    if not as_json and not written.full_size:
+        click.echo(f"  not the full-size {preset} (a --scale version or other options): not the published fingerprint")
+
+
+def _echo_split(manifest: SplitManifest, sha256: str, as_json: bool, path: Path | None = None) -> None:
+    if as_json:
+        print_json({"sha256": sha256, **{k: v for k, v in manifest.to_dict().items() if k != "parts"}})
+        return
+    if path is not None:
+        click.echo(f"{path}: split {manifest.name} ({manifest.method}), sha256 {sha256}")
+    else:
+        click.echo(f"split {manifest.name} ({manifest.method}), sha256 {sha256}")
+    click.echo(f"  dataset {manifest.dataset_name}, fingerprint {manifest.dataset_fingerprint}")
+    for part in manifest.parts:
+        click.echo(f"  {part.name:<8}{len(part.frame_uids)} frames from sessions {', '.join(part.sessions)}")
+    if manifest.leakage is not None:
+        click.echo(f"  {manifest.leakage.verdict}")
+
+
+COMMANDS: list[click.Command] = [split]

@@ -1,0 +1,15 @@
+"""The errors of the scoring package."""
+
+from __future__ import annotations
+
+from softprop_data.errors import SoftPropError
+
+__all__ = ["LabelsError", "SubmissionError"]
+
+
+class SubmissionError(SoftPropError):
+    """A submission file is malformed, unsafe, or does not fit the dataset and split."""
+
+
+class LabelsError(SoftPropError):
+    """A labels file is malformed or does not belong to the public file it is scored with."""

@@ -1,0 +1,78 @@
+"""The output folder of ``score``: ``results.json``, ``per_frame.csv`` and two plots, all or nothing.
+
+The folder is written under a temporary name and renamed at the end, so a refused or failed
+run leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+
+from softprop_data._atomic import temporary_sibling
+from softprop_data.scoring.errors import SubmissionError
+from softprop_data.scoring.results import ScoreResults
+from softprop_data.scoring.rows import FrameRow
+
+__all__ = ["refuse_used_output", "write_output"]
+
+
+def refuse_used_output(destination: Path) -> None:
+    if destination.exists() and any(destination.iterdir()):
+        raise SubmissionError(f"{destination}: exists and is not empty; choose a new output folder")
+
+
+def write_output(destination: Path, results: ScoreResults, rows: Sequence[FrameRow]) -> ScoreResults:
+    """Write the folder; the results returned name its plots."""
+    refuse_used_output(destination)
+    temporary = temporary_sibling(destination)
+    try:
+        temporary.mkdir(parents=True)
+        results = dataclasses.replace(results, plots=tuple(_plots(rows, temporary)))
+        text = json.dumps(results.to_dict(), indent=2, sort_keys=True) + "\n"
+        (temporary / "results.json").write_text(text, encoding="utf-8")
+        columns = [row.columns() for row in rows]
+        names = list(dict.fromkeys(key for row in columns for key in row))
+        with (temporary / "per_frame.csv").open("w", newline="", encoding="utf-8") as handle:
+            writer = csv.DictWriter(handle, fieldnames=names, lineterminator="\n")
+            writer.writeheader()
+            writer.writerows(columns)
+        if destination.exists():
+            destination.rmdir()
+        os.replace(temporary, destination)
+    except BaseException:
+        shutil.rmtree(temporary, ignore_errors=True)
+        raise
+    return results
+
+
+def _plots(rows: Sequence[FrameRow], folder: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    values = [row.scores["hausdorff_mm"] for row in rows]
+    figure, axes = plt.subplots(figsize=(6, 4))
+    axes.hist(values, bins=40, color="#4477aa")
+    axes.set_xlabel("symmetric Hausdorff distance per frame (mm)")
+    axes.set_ylabel("frames")
+    figure.tight_layout()
+    figure.savefig(folder / "hausdorff_histogram.png", dpi=100)
+    plt.close(figure)
+    sessions = sorted({row.session_id for row in rows})
+    figure, axes = plt.subplots(figsize=(6, 4))
+    axes.boxplot(
+        [[row.scores["hausdorff_mm"] for row in rows if row.session_id == s] for s in sessions], tick_labels=sessions
+    )
+    axes.set_xlabel("session")
+    axes.set_ylabel("Hausdorff (mm)")
+    figure.tight_layout()
+    figure.savefig(folder / "hausdorff_by_session.png", dpi=100)
+    plt.close(figure)
+    return ["hausdorff_histogram.png", "hausdorff_by_session.png"]

@@ -1,0 +1,181 @@
+"""The split manifest (``schemas/split-1.0.json``): its records, reading and writing, and the checks against data.
+
+The manifest records the method and parameters, the dataset fingerprint, each part's sorted frame
+uids and sessions, counts and the leakage report. Its own sha256 (of the file's bytes) is what
+submissions and results cite.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from softprop_data._atomic import atomic_destination
+from softprop_data.format.public import PUBLIC_OF_ATTRIBUTE
+from softprop_data.format.reader import SoftPropDataset
+from softprop_data.splits.errors import SplitError
+
+__all__ = [
+    "PART_ORDER",
+    "SPLIT_FORMAT",
+    "SPLIT_VERSION",
+    "LeakageReport",
+    "SplitManifest",
+    "SplitPart",
+    "check_manifest",
+    "cited_fingerprint",
+    "manifest_sha256",
+    "read_manifest",
+    "write_manifest",
+]
+
+SPLIT_FORMAT = "softprop-split"
+SPLIT_VERSION = "1.0.0"
+PART_ORDER = ("train", "val", "test", "dropped")
+
+
+@dataclass(frozen=True)
+class SplitPart:
+    name: str  # train, val, test or dropped
+    frame_uids: tuple[str, ...]
+    sessions: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class LeakageReport:
+    """How close test frames are to training frames: in time, and in a cheap image space."""
+
+    gap_to_train_ms_median: float | None  # per test frame: time to the nearest training frame of its session
+    gap_to_train_ms_min: float | None
+    test_frames_without_train_in_session: int
+    consecutive_distance: float  # median thumbnail distance between consecutive frames of a session
+    near_duplicate_fraction: float  # test frames whose nearest training thumbnail is closer than that
+    verdict: str
+
+
+@dataclass(frozen=True)
+class SplitManifest:
+    name: str
+    method: str
+    parameters: dict[str, Any]  # the method's options, as the manifest's JSON holds them
+    seed: int
+    dataset_name: str
+    dataset_fingerprint: str
+    parts: tuple[SplitPart, ...]
+    leakage: LeakageReport | None = None
+    format: str = SPLIT_FORMAT
+    version: str = SPLIT_VERSION
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def part(self, name: str) -> SplitPart:
+        for part in self.parts:
+            if part.name == name:
+                return part
+        raise SplitError(f"split {self.name!r} has no part {name!r}; it has {[p.name for p in self.parts]}")
+
+    def to_dict(self) -> dict[str, Any]:
+        document = asdict(self)
+        document["counts"] = {part.name: len(part.frame_uids) for part in self.parts}
+        document["parts"] = {part.pop("name"): part for part in document["parts"]}
+        return document
+
+    @classmethod
+    def from_dict(cls, document: dict[str, Any], where: str) -> SplitManifest:
+        try:
+            order = {name: position for position, name in enumerate(PART_ORDER)}
+            parts = tuple(
+                SplitPart(name, tuple(part["frame_uids"]), tuple(part["sessions"]))
+                for name, part in sorted(document["parts"].items(), key=lambda item: order.get(item[0], len(order)))
+            )
+            leakage = document.get("leakage")
+            return cls(
+                name=document["name"],
+                method=document["method"],
+                parameters=dict(document["parameters"]),
+                seed=int(document["seed"]),
+                dataset_name=document["dataset_name"],
+                dataset_fingerprint=document["dataset_fingerprint"],
+                parts=parts,
+                leakage=None if leakage is None else LeakageReport(**leakage),
+                format=document["format"],
+                version=document["version"],
+                counts=dict(document.get("counts", {})),
+            )
+        except (KeyError, TypeError, ValueError, AttributeError) as error:
+            raise SplitError(
+                f"{where}: not a split manifest ({error!r} missing or wrong); make it with softprop-data split"
+            ) from None
+
+
+def write_manifest(manifest: SplitManifest, path: str | os.PathLike[str]) -> str:
+    """Write the manifest as canonical JSON, atomically; return its sha256 (what results cite)."""
+    text = json.dumps(manifest.to_dict(), indent=1, sort_keys=True) + "\n"
+    destination = Path(path)
+    with atomic_destination(destination) as temporary:
+        temporary.write_text(text, encoding="utf-8")
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def manifest_sha256(path: str | os.PathLike[str]) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def read_manifest(path: str | os.PathLike[str]) -> SplitManifest:
+    """Read and check a manifest on its own: format, version, and parts that never overlap."""
+    where = str(path)
+    try:
+        document = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise SplitError(
+            f"{where}: cannot read a split manifest ({error}); make one with softprop-data split"
+        ) from None
+    if not isinstance(document, dict) or document.get("format") != SPLIT_FORMAT:
+        raise SplitError(f"{where}: not a {SPLIT_FORMAT} manifest; make one with softprop-data split")
+    if str(document.get("version", "")).split(".")[0] != SPLIT_VERSION.split(".")[0]:
+        raise SplitError(
+            f"{where}: split format version {document.get('version')} is not {SPLIT_VERSION}; upgrade softprop-data"
+        )
+    manifest = SplitManifest.from_dict(document, where)
+    seen: dict[str, str] = {}
+    for part in manifest.parts:
+        for uid in part.frame_uids:
+            if uid in seen:
+                raise SplitError(f"{where}: frame {uid} is in both {seen[uid]} and {part.name}; parts must not overlap")
+            seen[uid] = part.name
+    return manifest
+
+
+def cited_fingerprint(dataset: SoftPropDataset) -> str:
+    """The fingerprint splits and submissions cite: a public file's full dataset's, else the file's own.
+
+    A public file (``export-public``: test frames without clouds) records the full dataset's
+    fingerprint in its ``full_fingerprint`` root attribute, so the published split fits both files.
+    """
+    full = dataset.attrs.get(PUBLIC_OF_ATTRIBUTE)
+    return str(full) if full else dataset.fingerprint
+
+
+def check_manifest(manifest: SplitManifest, dataset: SoftPropDataset, manifest_path: str = "split manifest") -> None:
+    """Refuse a manifest made for other data, or one whose parts miss or invent frames."""
+    if manifest.dataset_fingerprint not in (dataset.fingerprint, cited_fingerprint(dataset)):
+        raise SplitError(
+            f"{manifest_path}: made for dataset fingerprint {manifest.dataset_fingerprint[:12]}…, but {dataset.path} "
+            f"has {dataset.fingerprint[:12]}…: the dataset file changed; split it again or restore the original"
+        )
+    listed = {uid for part in manifest.parts for uid in part.frame_uids}
+    frames = set(dataset.frame_uids())
+    unknown, missing = sorted(listed - frames), sorted(frames - listed)
+    if unknown:
+        raise SplitError(
+            f"{manifest_path}: frame {unknown[0]} is not in {dataset.path} ({len(unknown)} such); "
+            "the manifest was edited"
+        )
+    if missing:
+        raise SplitError(
+            f"{manifest_path}: frame {missing[0]} of {dataset.path} is in no part ({len(missing)} such); "
+            "the manifest was edited"
+        )
