@@ -2,7 +2,9 @@
 
 Temporary siblings are named ``.<name>.<pid>.<token>.partial``. A process killed mid-write leaves its
 sibling behind; the next write to the same destination removes those whose process is gone. A full
-device (or a quota or file-size limit) becomes a ``StorageError`` naming the destination.
+device (or a quota or file-size limit) becomes a ``StorageError`` naming the destination; an output
+that cannot be made where it was asked for (a file where its folder should be, a read-only folder)
+becomes an ``OutputError`` naming it, before any work when it can be seen in advance.
 """
 
 from __future__ import annotations
@@ -13,17 +15,21 @@ import os
 import re
 import secrets
 import shutil
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from softprop_data.errors import OutputExistsError, StorageError
+from softprop_data.errors import OutputError, OutputExistsError, SameFileError, StorageError
 
 __all__ = [
     "atomic_destination",
+    "check_output_folder",
     "is_storage_failure",
+    "output_error",
     "refuse_existing",
     "refuse_existing_file",
+    "refuse_same_file",
     "remove_stale_siblings",
+    "replace_into",
     "storage_errno",
     "storage_error",
     "temporary_sibling",
@@ -50,8 +56,87 @@ def refuse_existing_file(destination: Path, overwrite: bool) -> None:
     refuse_existing(destination, overwrite)
 
 
+def _same_inode(first: Path, second: Path) -> bool:
+    try:
+        return os.path.samefile(first, second)
+    except (OSError, ValueError):  # one of them does not exist (yet): not a hard link
+        return False
+
+
+def _lies_inside(inner: str, outer: str) -> bool:
+    return Path(inner).is_relative_to(outer) and inner != outer
+
+
+def refuse_same_file(output: Path, inputs: Iterable[Path | None], *, inside: bool = True) -> None:
+    """Raise ``SameFileError`` when writing ``output`` would replace one of ``inputs``.
+
+    The output is the input when both resolve to one path (symbolic links and ``..`` followed) or
+    are one inode (hard links). With ``inside`` (an output folder that is replaced whole), an input
+    within the output is refused as well. ``None`` inputs (optional options not given) are skipped.
+    """
+    target = os.path.realpath(output)
+    for source in inputs:
+        if source is None:
+            continue
+        resolved = os.path.realpath(source)
+        if resolved == target or _same_inode(output, source) or (inside and _lies_inside(resolved, target)):
+            raise SameFileError(f"{output} is also an input of this command ({source}); write the output elsewhere")
+
+
+def check_output_folder(destination: Path) -> None:
+    """Raise ``OutputError`` when ``destination`` cannot be made: an ancestor is a file, or is read-only.
+
+    The nearest ancestor that exists must be a folder this process may write in (``mkdir`` makes
+    the rest). Nothing is created.
+    """
+    for folder in destination.parents:
+        if not folder.exists() and not folder.is_symlink():
+            continue
+        if not folder.is_dir():
+            raise OutputError(f"{destination}: {folder} is a file, not a folder; write the output elsewhere")
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise OutputError(
+                f"{destination}: the folder {folder} is not writable (read-only or not yours); "
+                "write the output elsewhere or change the folder's permissions"
+            )
+        return
+
+
+def output_error(destination: Path, error: OSError) -> OutputError:
+    """A one-line ``OutputError`` for an ``OSError`` met while making ``destination``."""
+    detail = error.strerror or type(error).__name__
+    return OutputError(f"{destination}: cannot write it ({detail}); write the output elsewhere")
+
+
+def _concerns(error: OSError, paths: Iterable[Path]) -> bool:
+    """Whether ``error`` is about one of ``paths`` (not one raised reading an input)."""
+    names = {os.fspath(path) for path in paths}
+    given = (error.filename, error.filename2)
+    return any(isinstance(name, str | os.PathLike) and os.fspath(name) in names for name in given)
+
+
+def replace_into(temporary: Path, destination: Path) -> None:
+    """``os.replace(temporary, destination)``; a failure is one ``OutputError`` line naming the destination.
+
+    The usual failure is a concurrent writer: another process put a non-empty folder at the destination first.
+    """
+    try:
+        os.replace(temporary, destination)
+    except OSError as error:
+        if error.errno in (errno.ENOTEMPTY, errno.EEXIST):
+            raise OutputError(
+                f"{destination}: another run wrote it meanwhile (it exists and is not empty); "
+                "choose a new output or remove it and run again"
+            ) from error
+        raise output_error(destination, error) from error
+
+
 def temporary_sibling(destination: Path) -> Path:
-    """A fresh hidden path in the destination's folder (same file system, so rename is atomic)."""
+    """A fresh hidden path in the destination's folder (same file system, so rename is atomic).
+
+    An output folder that cannot be written is refused here (``check_output_folder``).
+    """
+    check_output_folder(destination)
     token = secrets.token_hex(4)
     return destination.with_name(f".{destination.name}.{os.getpid()}.{token}.partial")
 
@@ -114,16 +199,24 @@ def is_storage_failure(error: BaseException) -> bool:
 def atomic_destination(destination: Path) -> Iterator[Path]:
     """Yield a temporary path; on success rename it onto ``destination``, on error delete it.
 
-    A write that fails on the device (full, quota, size limit) raises ``StorageError``.
+    A write that fails on the device (full, quota, size limit) raises ``StorageError``; an output
+    folder that is a file or read-only, or another ``OSError`` about the temporary or destination
+    path, raises ``OutputError``.
     """
-    destination.parent.mkdir(parents=True, exist_ok=True)
+    check_output_folder(destination)
+    try:
+        destination.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise output_error(destination, error) from error
     remove_stale_siblings(destination)
     temporary = temporary_sibling(destination)
     try:
         yield temporary
-        os.replace(temporary, destination)
+        replace_into(temporary, destination)
     except BaseException as error:
         temporary.unlink(missing_ok=True)
         if storage_errno(error) in _STORAGE_REASONS:
             raise storage_error(destination, error) from error
+        if isinstance(error, OSError) and _concerns(error, (temporary, destination, destination.parent)):
+            raise output_error(destination, error) from error
         raise

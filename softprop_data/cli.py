@@ -1,29 +1,54 @@
 """The ``softprop-data`` command line: parse arguments, call the library, print.
 
-Bad data (any ``SoftPropError``) prints one line and exits 1; bad usage exits 2 (click).
+Bad data (any ``SoftPropError``) prints one line and exits 1; bad usage (click's own usage errors,
+``OutputExistsError`` and ``UsageError``) prints one line and exits 2.
 """
 
 from __future__ import annotations
 
 import sys
-from typing import Any
+from typing import Any, NoReturn
 
 import click
 
 from softprop_data import commands
-from softprop_data.errors import OutputExistsError, SoftPropError
+from softprop_data.errors import OutputExistsError, SoftPropError, UsageError
 
 EXIT_BAD_DATA = 1
 EXIT_BAD_USAGE = 2
+PROGRAM = "softprop-data"
+
+
+def usage_line(error: click.UsageError) -> str:
+    """click's usage error on one line, pointing at the command's ``--help``."""
+    message = " ".join(error.format_message().split())
+    words = error.ctx.command_path.split()[1:] if error.ctx is not None else []
+    return f"error: {message} (see '{' '.join([PROGRAM, *words, '--help'])}')"
+
+
+def _bad_usage(error: click.UsageError) -> NoReturn:
+    if isinstance(error, click.exceptions.NoArgsIsHelpError):
+        error.show()
+    else:
+        click.echo(usage_line(error), err=True)
+    sys.exit(EXIT_BAD_USAGE)
 
 
 class _Group(click.Group):
-    """Turns library errors into one line on stderr and exit status 1, never a traceback."""
+    """Turns library errors and click's usage errors into one line on stderr, never a traceback."""
+
+    def make_context(self, *args: Any, **kwargs: Any) -> click.Context:
+        try:
+            return super().make_context(*args, **kwargs)
+        except click.UsageError as error:
+            _bad_usage(error)
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
             return super().invoke(ctx)
-        except OutputExistsError as error:
+        except click.UsageError as error:
+            _bad_usage(error)
+        except (OutputExistsError, UsageError) as error:
             click.echo(f"error: {error}", err=True)
             sys.exit(EXIT_BAD_USAGE)
         except SoftPropError as error:

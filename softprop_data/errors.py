@@ -11,12 +11,15 @@ __all__ = [
     "DatasetError",
     "IncompleteDatasetError",
     "MigrationError",
+    "OutputError",
     "OutputExistsError",
     "RecordError",
+    "SameFileError",
     "SchedulerError",
     "SchemaError",
     "SoftPropError",
     "StorageError",
+    "UsageError",
     "VersionError",
 ]
 
@@ -66,3 +69,15 @@ class OutputExistsError(SoftPropError):
 
 class SchedulerError(SoftPropError):
     """A scheduler that cannot be parsed or reached, or a worker that died under a task."""
+
+
+class SameFileError(OutputExistsError):
+    """An output path is (or would replace) one of the command's own inputs (bad usage: the CLI exits 2)."""
+
+
+class OutputError(SoftPropError):
+    """An output cannot be created where it was asked for: its folder is a file, is read-only, or is missing."""
+
+
+class UsageError(SoftPropError):
+    """An option value the library refuses before doing any work (bad usage: the CLI exits 2)."""

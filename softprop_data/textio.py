@@ -54,14 +54,17 @@ def read_text(path: Path, *, what: str, limit: int = DEFAULT_LIMIT_BYTES, error:
     if not stat.S_ISREG(status.st_mode):
         raise error(f"{path}: the {what} is not a regular file (a folder, FIFO or device); give a file")
     if status.st_size > limit:
-        raise error(f"{path}: the {what} is {_size_text(status.st_size)}, over the {_size_text(limit)} limit")
+        raise error(
+            f"{path}: the {what} is {_size_text(status.st_size)}, over the {_size_text(limit)} limit; "
+            "check that it is the right file"
+        )
     try:
         with open(path, "rb") as handle:
             data = handle.read(limit + 1)
     except OSError as failure:
         raise error(f"{path}: cannot read the {what} ({failure.strerror or failure}); check the path") from None
     if len(data) > limit:
-        raise error(f"{path}: the {what} is over the {_size_text(limit)} limit")
+        raise error(f"{path}: the {what} is over the {_size_text(limit)} limit; check that it is the right file")
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as failure:
@@ -75,7 +78,12 @@ def parse_json_text(text: str, *, source: str, what: str, error: ErrorFactory = 
     try:
         return json.loads(text)
     except json.JSONDecodeError as failure:
-        raise error(f"{source}: the {what} is not valid JSON ({failure.msg} at line {failure.lineno})") from None
+        raise error(
+            f"{source}: the {what} is not valid JSON ({failure.msg} at line {failure.lineno}); "
+            "fix or regenerate the file"
+        ) from None
+    except ValueError:  # an integer of more than 4300 digits
+        raise error(f"{source}: the {what} holds a number too long to read; give the file as written") from None
     except RecursionError:
         raise error(
             f"{source}: the {what} is nested too deeply to be a {what}; give the file softprop-data wrote"
@@ -94,7 +102,7 @@ def load_toml(text: str, *, source: str, what: str, error: ErrorFactory = SoftPr
         document: dict[str, Any] = tomllib.loads(text)
         return document
     except tomllib.TOMLDecodeError as failure:
-        raise error(f"{source}: the {what} is not valid TOML ({failure})") from None
+        raise error(f"{source}: the {what} is not valid TOML ({failure}); fix the file") from None
     except RecursionError:
         raise error(f"{source}: the {what} is nested too deeply; give a {what} as documented") from None
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from softprop_data._atomic import refuse_existing
+from softprop_data._atomic import check_output_folder, refuse_existing, refuse_same_file
 from softprop_data.baselines.errors import BaselineError
 from softprop_data.baselines.knn import KnnModel, fit_knn
 from softprop_data.features import thumbnail_features
@@ -63,10 +63,13 @@ def run_baseline(
 ) -> BaselineRun:
     """Fit ``knn`` or ``rest`` on the training part, predict ``part``, write the submission to ``output``.
 
-    An existing ``output`` is refused (``OutputExistsError``) unless ``overwrite``.
+    An existing ``output`` is refused (``OutputExistsError``) unless ``overwrite``; the dataset or the
+    split itself (``SameFileError``) always is.
     """
     path = Path(output)
+    refuse_same_file(path, [Path(dataset_path), Path(split_path)], inside=False)
     refuse_existing(path, overwrite)
+    check_output_folder(path)
     if name not in BASELINES:
         raise BaselineError(f"unknown baseline {name!r}; use one of {', '.join(BASELINES)}")
     manifest = read_manifest(split_path)
@@ -88,12 +91,14 @@ def run_baseline(
             stored_floats = model.stored_floats(dataset)
             pca_dims = int(model.basis.shape[0])
             predictions = (_knn_prediction(dataset, model, dataset.index_of(uid)) for uid in targets)
+        split_sha256 = manifest_sha256(split_path)
         info = SubmissionInfo(
             method=name,
             dataset_fingerprint=cited_fingerprint(dataset),
-            split_sha256=manifest_sha256(split_path),
+            split_sha256=split_sha256,
             description=f"softprop-data reference baseline {name}",
             hardware="cpu",
+            training_split_sha256=split_sha256 if name == "knn" else None,  # rest fits nothing
         )
         writer = SubmissionWriter(path, info, views)
         predict_start = time.perf_counter()

@@ -49,6 +49,8 @@ __all__ = [
     "outlier_mask",
 ]
 
+_QUERY_ENTRIES = 1 << 21  # neighbour distances per KD-tree query block (16 MiB of float64)
+
 BoolArray = npt.NDArray[np.bool_]
 FloatArray = npt.NDArray[np.floating[Any]]
 Indices = npt.NDArray[np.intp]
@@ -132,8 +134,12 @@ def outlier_mask(points: FloatArray, neighbours: int = 20, std_ratio: float = 2.
     k = min(neighbours, len(points) - 1)
     if k < 1 or len(points) < 3:
         return np.zeros(len(points), dtype=bool)
-    distances, _ = KDTree(points).query(points, k=k + 1)
-    mean = np.asarray(distances, dtype=np.float64)[:, 1:].mean(axis=1)
+    tree = KDTree(points)
+    rows = max(1, _QUERY_ENTRIES // (k + 1))
+    mean = np.empty(len(points), dtype=np.float64)
+    for start in range(0, len(points), rows):  # in blocks: bounded memory, and Ctrl-C is seen between them
+        distances, _ = tree.query(points[start : start + rows], k=k + 1)
+        mean[start : start + rows] = np.asarray(distances, dtype=np.float64)[:, 1:].mean(axis=1)
     threshold = mean.mean() + std_ratio * mean.std(ddof=1)
     return np.asarray(mean > threshold)
 

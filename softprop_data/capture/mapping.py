@@ -25,7 +25,20 @@ from softprop_data.records.messages import StreamKind
 
 __all__ = [
     "DEFAULT_TOLERANCE_MS",
+    "HSV_MAX",
+    "INT64_MAX",
     "MAPPING_VERSION",
+    "MAX_DEPTH_SCALE_MM",
+    "MAX_GLOVES",
+    "MAX_LENGTH_MM",
+    "MAX_OFFSET_MS",
+    "MAX_OUTLIER_NEIGHBOURS",
+    "MAX_OUTLIER_STD_RATIO",
+    "MAX_POINTS",
+    "MAX_RATE_HZ",
+    "MAX_TAG_ID",
+    "MAX_TOLERANCE_MS",
+    "MIN_RATE_HZ",
     "BodyMapping",
     "BodyPoseMapping",
     "CameraMapping",
@@ -57,6 +70,22 @@ PoseSourceKind = Literal["static", "tag"]
 Matrix = npt.NDArray[np.float64]
 
 DEFAULT_TOLERANCE_MS = 20.0
+
+# The documented ranges of the mapping's numbers (schemas/mapping-1.0.md, "Ranges"): each bounds the
+# work or memory a conversion spends, or keeps stamps and lengths in the range int64 and float32 hold.
+INT64_MAX = 2**63 - 1
+MAX_LENGTH_MM = 1e6  # 1 km: every length and translation
+MAX_TOLERANCE_MS = 600_000.0  # 10 minutes
+MAX_OFFSET_MS = 86_400_000.0  # one day, either way
+MAX_RATE_HZ = 100_000.0
+MIN_RATE_HZ = 0.001  # a non-zero nominal rate; its default tolerance (500 / rate) stays within the bound above
+MAX_DEPTH_SCALE_MM = 1000.0  # 1 m per depth unit
+MAX_OUTLIER_NEIGHBOURS = 100
+MAX_OUTLIER_STD_RATIO = 100.0
+MAX_POINTS = 1_000_000  # per cloud, after down-sampling; also the most points of the prototype and rest shape
+MAX_GLOVES = 16
+MAX_TAG_ID = 2**31 - 1
+HSV_MAX = (179.0, 255.0, 255.0)  # OpenCV HSV: hue 0..179, saturation and value 0..255
 
 
 @dataclass(frozen=True)

@@ -3,12 +3,25 @@
 from __future__ import annotations
 
 import re
-import sys
 from pathlib import Path
 from typing import Any, get_args
 
+import numpy as np
+
 from softprop_data.capture.mapping import (
+    HSV_MAX,
     MAPPING_VERSION,
+    MAX_DEPTH_SCALE_MM,
+    MAX_GLOVES,
+    MAX_LENGTH_MM,
+    MAX_OFFSET_MS,
+    MAX_OUTLIER_NEIGHBOURS,
+    MAX_OUTLIER_STD_RATIO,
+    MAX_POINTS,
+    MAX_RATE_HZ,
+    MAX_TAG_ID,
+    MAX_TOLERANCE_MS,
+    MIN_RATE_HZ,
     BodyMapping,
     BodyPoseMapping,
     CameraMapping,
@@ -32,15 +45,13 @@ from softprop_data.capture.toml_table import TomlTable
 from softprop_data.errors import SchemaError, VersionError
 from softprop_data.records.dataset import Registration
 from softprop_data.records.messages import StreamKind
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
+from softprop_data.textio import load_toml, read_text
 
 __all__ = ["read_mapping"]
 
 _SHA256 = re.compile(r"[0-9a-f]{64}")
+MAPPING_LIMIT_BYTES = 4 * 1024 * 1024
+"""4 MiB: a mapping of thousands of sessions and streams is well under 1 MiB."""
 
 
 def _check_version(file: Path, text: Any) -> str:
@@ -91,7 +102,7 @@ def _pose(table: TomlTable) -> BodyPoseMapping:
             raise table.fail("tags", "must be a non-empty array of tables [[body.pose.tags]] with id and T_body_tag")
         for index, raw in enumerate(raw_tags):
             tag = TomlTable(table.file, f"{table.key('tags')}[{index}]", raw)
-            tags.append(TagMapping(tag.integer("id", tag.get("id")), tag.rigid("T_body_tag")))
+            tags.append(TagMapping(tag.integer("id", tag.get("id"), maximum=MAX_TAG_ID), tag.rigid("T_body_tag")))
             tag.finish()
         ids = [tag.id for tag in tags]
         if len(set(ids)) != len(ids):
@@ -99,7 +110,7 @@ def _pose(table: TomlTable) -> BodyPoseMapping:
         pose = BodyPoseMapping(
             "tag",
             family=table.string("family"),
-            size_mm=table.number("size_mm", positive=True),
+            size_mm=table.number("size_mm", positive=True, maximum=MAX_LENGTH_MM),
             tags=tuple(tags),
             topic=topic,
             on_missing=table.string("on_missing", "drop", choices=("drop", "mark")),
@@ -114,11 +125,11 @@ def _body(root: TomlTable) -> BodyMapping:
     pose = table.required_table("pose")
     body = BodyMapping(
         name=table.string("name"),
-        size_mm=table.number("size_mm", positive=True),
+        size_mm=table.number("size_mm", positive=True, maximum=MAX_LENGTH_MM),
         prototype=table.relative_path("prototype"),
         rest_shape=table.relative_path("rest_shape", None),
-        normalization_center=normalization.vector("center", 3),
-        normalization_scale=normalization.number("scale", positive=True),
+        normalization_center=normalization.vector("center", 3, bound=MAX_LENGTH_MM),
+        normalization_scale=normalization.number("scale", positive=True, maximum=MAX_LENGTH_MM),
         pose=_pose(pose),
     )
     normalization.finish()
@@ -138,36 +149,64 @@ def _camera(name: str, table: TomlTable) -> CameraMapping:
     return camera
 
 
-def _pair(table: TomlTable, key: str, value: Any) -> Matrix:
-    return table.numbers(key, value, (2, 3))
+def _box(table: TomlTable, value: Any) -> Matrix:
+    box = table.numbers("box_mm", value, (2, 3), bound=MAX_LENGTH_MM)
+    if not np.all(box[0] < box[1]):
+        raise table.fail("box_mm", "must be [[min x, y, z], [max x, y, z]] with each min below its max (mm)")
+    return box
+
+
+def _hsv(table: TomlTable, key: str, value: Any) -> Matrix:
+    """An OpenCV HSV range [[h, s, v], [h, s, v]]: hue 0..179 (low > high wraps through red), S and V 0..255."""
+    pair = table.numbers(key, value, (2, 3))
+    if np.any(pair < 0) or np.any(pair > np.asarray(HSV_MAX)) or np.any(pair[0, 1:] > pair[1, 1:]):
+        raise table.fail(key, "must be [[h, s, v], [h, s, v]] with h 0..179, s and v 0..255, low s and v <= high")
+    return pair
+
+
+def _range(table: TomlTable) -> tuple[float, float] | None:
+    range_mm = table.get("range_mm", None)
+    if range_mm is None:
+        return None
+    low, high = (float(value) for value in table.numbers("range_mm", range_mm, (2,)))
+    if not 0 <= low < high <= MAX_LENGTH_MM:
+        raise table.fail("range_mm", f"must be [min, max] with 0 <= min < max <= {MAX_LENGTH_MM:g} (mm)")
+    return low, high
+
+
+def _gloves(table: TomlTable) -> tuple[Matrix, ...]:
+    gloves = table.get("glove_hsv", None)
+    if gloves is not None and (not isinstance(gloves, list) or len(gloves) > MAX_GLOVES):
+        raise table.fail("glove_hsv", f"must be a list of at most {MAX_GLOVES} [[h, s, v], [h, s, v]] ranges")
+    return tuple(_hsv(table, "glove_hsv", glove) for glove in gloves or ())
 
 
 def _processing(table: TomlTable | None) -> ProcessingMapping | None:
     if table is None:
         return None
     defaults = ProcessingMapping()
-    range_mm = table.get("range_mm", None)
-    if range_mm is not None:
-        low, high = (float(value) for value in table.numbers("range_mm", range_mm, (2,)))
-        if not 0 <= low < high:
-            raise table.fail("range_mm", "must be [min, max] with 0 <= min < max (mm)")
-        range_mm = (low, high)
     box = table.get("box_mm", None)
     background = table.get("background_hsv", None)
-    gloves = table.get("glove_hsv", None)
-    if gloves is not None and not isinstance(gloves, list):
-        raise table.fail("glove_hsv", "must be a list of [[h, s, v], [h, s, v]] ranges")
+    chroma_key = table.get("chroma_key", defaults.chroma_key)
+    if not isinstance(chroma_key, bool):
+        raise table.fail("chroma_key", f"must be true or false, not {chroma_key!r}")
     processing = ProcessingMapping(
-        range_mm=range_mm,
-        box_mm=None if box is None else _pair(table, "box_mm", box),
-        chroma_key=bool(table.get("chroma_key", defaults.chroma_key)),
-        background_hsv=None if background is None else _pair(table, "background_hsv", background),
-        glove_hsv=tuple(_pair(table, "glove_hsv", glove) for glove in gloves or ()),
+        range_mm=_range(table),
+        box_mm=None if box is None else _box(table, box),
+        chroma_key=chroma_key,
+        background_hsv=None if background is None else _hsv(table, "background_hsv", background),
+        glove_hsv=_gloves(table),
         outlier_neighbours=table.integer(
-            "outlier_neighbours", table.get("outlier_neighbours", defaults.outlier_neighbours)
+            "outlier_neighbours",
+            table.get("outlier_neighbours", defaults.outlier_neighbours),
+            maximum=MAX_OUTLIER_NEIGHBOURS,
         ),
-        outlier_std_ratio=table.number("outlier_std_ratio", defaults.outlier_std_ratio, positive=True),
-        max_points=table.integer("max_points", table.get("max_points", defaults.max_points), minimum=1),
+        outlier_std_ratio=table.number(
+            "outlier_std_ratio", defaults.outlier_std_ratio, positive=True, maximum=MAX_OUTLIER_STD_RATIO
+        ),
+        max_points=table.integer(
+            "max_points", table.get("max_points", defaults.max_points), minimum=1, maximum=MAX_POINTS
+        ),
         downsample=table.string("downsample", defaults.downsample, choices=("random", "voxel")),
         seed=table.integer("seed", table.get("seed", defaults.seed)),
     )
@@ -185,12 +224,12 @@ def _view(name: str, table: TomlTable) -> ViewMapping:
         camera_info=table.string("camera_info"),
         extrinsics=table.string("extrinsics", None),
         frame_id=table.string("frame_id", ""),
-        depth_scale_mm=table.number("depth_scale_mm", 1.0, positive=True),
+        depth_scale_mm=table.number("depth_scale_mm", 1.0, positive=True, maximum=MAX_DEPTH_SCALE_MM),
         T_world_view=table.rigid("T_world_view"),
         registration=Registration(
             method=registration.string("method"),
-            fitness=registration.number("fitness", None),
-            rmse_mm=registration.number("rmse_mm", None, minimum=0.0),
+            fitness=registration.number("fitness", None, minimum=0.0, maximum=1.0),
+            rmse_mm=registration.number("rmse_mm", None, minimum=0.0, maximum=MAX_LENGTH_MM),
         ),
         processing=_processing(table.table("processing", required=False)),
     )
@@ -207,12 +246,19 @@ def _stream(name: str, table: TomlTable) -> StreamMapping:
         kind=table.string("kind", choices=get_args(StreamKind)),
         role=table.string("role", ""),
         frame_id=table.string("frame_id", ""),
-        rate_hz=table.number("rate_hz", 0.0, minimum=0.0),
+        rate_hz=_rate(table),
         parent_frame=table.string("parent_frame", None),
         child_frame=table.string("child_frame", None),
     )
     table.finish()
     return stream
+
+
+def _rate(table: TomlTable) -> float:
+    rate: float = table.number("rate_hz", 0.0, minimum=0.0, maximum=MAX_RATE_HZ)
+    if 0 < rate < MIN_RATE_HZ:
+        raise table.fail("rate_hz", f"must be 0 (static or unknown) or at least {MIN_RATE_HZ:g} Hz, not {rate!r}")
+    return rate
 
 
 def _session(name: str, table: TomlTable) -> SessionMapping:
@@ -246,20 +292,39 @@ def _ordered(order: TomlTable | None, key: str, names: list[str]) -> list[str]:
     return [str(name) for name in listed]
 
 
+def _paired(cameras: tuple[CameraMapping, ...], views: tuple[ViewMapping, ...]) -> list[str]:
+    """The topics a conversion pairs into frames: camera images, and each view's depth (or cloud) and colour."""
+    topics = [camera.image for camera in cameras]
+    for view in views:
+        topics += [topic for topic in (view.depth, view.cloud, view.color) if topic]
+    return topics
+
+
+def _sync(table: TomlTable | None, default: SyncMapping, paired: list[str]) -> SyncMapping:
+    if table is None:
+        return default
+    offsets_table = table.table("offsets_ms", required=False)
+    offsets = {}
+    if offsets_table is not None:
+        for topic in list(offsets_table.data):
+            if topic not in paired:
+                raise offsets_table.fail(topic, f"is not a topic the conversion pairs ({', '.join(paired)})")
+            offsets[topic] = float(offsets_table.number(topic, minimum=-MAX_OFFSET_MS, maximum=MAX_OFFSET_MS))
+        offsets_table.finish()
+    sync = SyncMapping(
+        reference=table.string("reference", default.reference),
+        tolerance_ms=table.number("tolerance_ms", default.tolerance_ms, positive=True, maximum=MAX_TOLERANCE_MS),
+        offsets_ms=offsets,
+    )
+    table.finish()
+    return sync
+
+
 def read_mapping(path: Path) -> CaptureMapping:
     """Read and check a mapping file; raise ``SchemaError`` naming the file and key of any problem."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise SchemaError(f"{path}: cannot read the mapping file ({error.strerror}); check the path") from error
-    except UnicodeDecodeError:
-        raise SchemaError(f"{path}: the mapping file is not UTF-8 text; save it as UTF-8") from None
-    try:
-        document = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise SchemaError(f"{path}: not valid TOML ({error}); fix the mapping file") from None
-    root = TomlTable(path, "", document)
+    text = read_text(path, what="mapping file", limit=MAPPING_LIMIT_BYTES, error=SchemaError)
+    root = TomlTable(path, "", load_toml(text, source=str(path), what="mapping file", error=SchemaError))
     version = _check_version(path, root.get("mapping_version"))
     source = _source(root)
     body = _body(root)
@@ -280,20 +345,10 @@ def read_mapping(path: Path) -> CaptureMapping:
     if order is not None:
         order.finish()
     streams = tuple(_stream(name, table) for name, table in root.tables("streams", required=False).items())
-    sync_table = root.table("sync", required=False)
-    sync = default_sync(cameras, streams)
-    if sync_table is not None:
-        offsets_table = sync_table.table("offsets_ms", required=False)
-        offsets = {}
-        if offsets_table is not None:
-            offsets = {topic: float(offsets_table.number(topic)) for topic in list(offsets_table.data)}
-            offsets_table.finish()
-        sync = SyncMapping(
-            reference=sync_table.string("reference", sync.reference),
-            tolerance_ms=sync_table.number("tolerance_ms", sync.tolerance_ms, positive=True),
-            offsets_ms=offsets,
-        )
-        sync_table.finish()
+    body_topic = [] if body.pose.topic is None else [body.pose.topic]
+    sync = _sync(
+        root.table("sync", required=False), default_sync(cameras, streams), _paired(cameras, views) + body_topic
+    )
     if sync.reference not in {camera.image for camera in cameras}:
         raise root.fail(
             "sync.reference",

@@ -13,6 +13,7 @@ from typing import Any, cast
 import numpy as np
 import numpy.typing as npt
 
+from softprop_data.capture.mapping import INT64_MAX, MAX_LENGTH_MM
 from softprop_data.errors import SchemaError
 from softprop_data.records.dataset import NAME_PATTERN
 
@@ -73,7 +74,16 @@ class TomlTable:
             raise self.fail(key, f"{value!r} must be a relative path inside the mapping's folder (no '..')")
         return value
 
-    def number(self, key: str, default: Any = REQUIRED, *, positive: bool = False, minimum: float | None = None) -> Any:
+    def number(
+        self,
+        key: str,
+        default: Any = REQUIRED,
+        *,
+        positive: bool = False,
+        minimum: float | None = None,
+        maximum: float | None = None,
+    ) -> Any:
+        """A finite number; ``positive`` (> 0), ``minimum`` and ``maximum`` (inclusive) bound it."""
         value = self.get(key, default)
         if value is None and default is None:
             return None
@@ -82,18 +92,22 @@ class TomlTable:
         if positive and value <= 0:
             raise self.fail(key, f"must be positive, not {value!r}")
         if minimum is not None and value < minimum:
-            raise self.fail(key, f"must be at least {minimum}, not {value!r}")
+            raise self.fail(key, f"must be at least {minimum:g}, not {value!r}")
+        if maximum is not None and value > maximum:
+            raise self.fail(key, f"must be at most {maximum:g}, not {value!r}")
         return float(value)
 
-    def integer(self, key: str, value: Any, *, minimum: int = 0) -> int:
-        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-            raise self.fail(key, f"must be an integer of at least {minimum}, not {value!r}")
+    def integer(self, key: str, value: Any, *, minimum: int = 0, maximum: int = INT64_MAX) -> int:
+        if isinstance(value, bool) or not isinstance(value, int) or not minimum <= value <= maximum:
+            span = f"of at least {minimum}" if maximum == INT64_MAX else f"from {minimum} to {maximum}"
+            raise self.fail(key, f"must be an integer {span}, not {value!r}")
         return value
 
-    def vector(self, key: str, length: int) -> Matrix:
-        return self.numbers(key, self.get(key), (length,))
+    def vector(self, key: str, length: int, *, bound: float | None = None) -> Matrix:
+        return self.numbers(key, self.get(key), (length,), bound=bound)
 
-    def numbers(self, key: str, value: Any, shape: tuple[int, ...]) -> Matrix:
+    def numbers(self, key: str, value: Any, shape: tuple[int, ...], *, bound: float | None = None) -> Matrix:
+        """An array of finite numbers of ``shape``; with ``bound``, each within [-bound, bound]."""
         try:
             array = np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError):
@@ -103,11 +117,13 @@ class TomlTable:
             raise self.fail(key, f"must be an array of numbers of shape {shape}, not {value!r}")
         if not np.all(np.isfinite(array)):
             raise self.fail(key, "must hold finite numbers")
+        if bound is not None and np.any(np.abs(array) > bound):
+            raise self.fail(key, f"must hold numbers from {-bound:g} to {bound:g}")
         return array
 
     def rigid(self, key: str) -> Matrix:
-        """A 4x4 rigid transform: orthonormal rotation with determinant +1, last row 0 0 0 1."""
-        matrix = self.numbers(key, self.get(key), (4, 4))
+        """A 4x4 rigid transform: orthonormal rotation with determinant +1, last row 0 0 0 1, translation bounded."""
+        matrix = self.numbers(key, self.get(key), (4, 4), bound=MAX_LENGTH_MM)
         rotation = matrix[:3, :3]
         if (
             not np.allclose(matrix[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9)
@@ -123,6 +139,8 @@ class TomlTable:
             value = json.loads(text)
         except json.JSONDecodeError as error:
             raise self.fail(key, f"is not valid JSON ({error.msg})") from None
+        except RecursionError:
+            raise self.fail(key, "is JSON nested too deeply to be metadata") from None
         if not isinstance(value, dict):
             raise self.fail(key, "must be a JSON object as a string")
         return value

@@ -5,7 +5,8 @@ Each option is written once here; a command passes only its own help text where 
 
 from __future__ import annotations
 
-import json
+import math
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
@@ -19,6 +20,8 @@ __all__ = [
     "INPUT_FILE",
     "NEW_FILE",
     "count_option",
+    "device_option",
+    "finite_float",
     "given_options",
     "image_encoding_option",
     "json_option",
@@ -83,7 +86,35 @@ def seed_option(help: str, minimum: int | None = 0) -> Callable[[F], F]:
 
 
 def print_json(value: Any) -> None:
-    click.echo(json.dumps(value, indent=2, sort_keys=False))
+    """Strict JSON on stdout: a NaN or infinite number is printed as ``null``, so every parser reads it."""
+    from softprop_data.textio import dumps_strict
+
+    click.echo(dumps_strict(value, indent=2, sort_keys=False))
+
+
+def finite_float(low: float, high: float) -> Callable[[click.Context, click.Parameter, float], float]:
+    """An option callback: a finite number in ``[low, high)``; NaN, infinities and others are bad usage."""
+
+    def check(ctx: click.Context, param: click.Parameter, value: float) -> float:
+        if not (math.isfinite(value) and low <= value < high):
+            raise click.BadParameter(f"{value} is not a number in [{low:g}, {high:g})", ctx, param)
+        return value
+
+    return check
+
+
+_DEVICE = re.compile(r"auto|cpu|cuda(:\d+)?|mps")
+
+
+def _device(ctx: click.Context, param: click.Parameter, value: str) -> str:
+    if _DEVICE.fullmatch(value) is None:
+        raise click.BadParameter(f"{value!r} is not auto, cpu, cuda, cuda:N or mps", ctx, param)
+    return value
+
+
+def device_option(help: str = "Where to run: auto, cpu, cuda, cuda:N or mps.") -> Callable[[F], F]:
+    """``--device auto|cpu|cuda|cuda:N|mps`` (default ``auto``); anything else is bad usage (exit 2)."""
+    return click.option("--device", default="auto", show_default=True, callback=_device, help=help)
 
 
 def progress(description: str, total: int | None, unit: str = "frame") -> Callable[[int], None]:

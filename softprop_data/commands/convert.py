@@ -44,12 +44,14 @@ __all__ = ["COMMANDS"]
 @click.option("--deformation", type=click.Choice(["free", "compliant"]), help="Deformation kind of every session.")
 @click.option("--body", "body_name", help="Body name (default: the mapping's).")
 @click.option(
-    "--body-size-mm", type=click.FloatRange(min=0.0, min_open=True), help="Body size in mm, for the relative error."
+    "--body-size-mm",
+    type=click.FloatRange(min=0.0, min_open=True, max=1e6),
+    help="Body size in mm (at most 1e6), for the relative error.",
 )
 @click.option(
     "--tolerance-ms",
-    type=click.FloatRange(min=0.0, min_open=True),
-    help="Largest stamp difference paired into a frame.",
+    type=click.FloatRange(min=0.0, min_open=True, max=600_000.0),
+    help="Largest stamp difference paired into a frame (at most 600000, ten minutes).",
 )
 @image_encoding_option("How internal images are stored.")
 @click.option(
@@ -61,9 +63,9 @@ __all__ = ["COMMANDS"]
 )
 @click.option(
     "--raw-pattern",
-    type=click.Choice(["rgbd"]),
+    type=click.Choice(["rgbd", "rgbd-tiff"]),
     help="Read a raw folder without capture.json by a preset pattern: "
-    "rgbd = color/*.jpg, depth/*.png, camera_primesense.json.",
+    "rgbd = color/*.jpg, depth/*.png, camera_primesense.json; rgbd-tiff = the same with depth/*.tif.",
 )
 @click.option(
     "--on-error",
@@ -188,6 +190,7 @@ def _inspect(source: Path, lcm_types: tuple[Path, ...], as_json: bool) -> None:
     show_default=True,
     help="Refuse a registration whose inlier fraction is lower.",
 )
+@overwrite_option()
 @json_option("Print each view's transform, fitness and RMSE as JSON.")
 def register(
     source: Path,
@@ -197,6 +200,7 @@ def register(
     frames: int,
     max_distance_mm: float,
     min_fitness: float,
+    overwrite: bool,
     as_json: bool,
 ) -> None:
     """Register every external view by ICP on a recording of a target (a box or corner, not a lone plane)."""
@@ -210,6 +214,7 @@ def register(
         frames=frames,
         max_distance_mm=max_distance_mm,
         min_fitness=min_fitness,
+        overwrite=overwrite,
     )
     if as_json:
         print_json(registrations_to_dict(found))

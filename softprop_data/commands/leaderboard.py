@@ -107,11 +107,17 @@ def submit_command(
 @_store_option
 @json_option("Print a list of entries, best first, with their scores.")
 def show(dataset: str | None, split: str | None, metric: str, store: Path, as_json: bool) -> None:
-    """Print the ranked boards, one per dataset and split (ties: docs/leaderboard.md)."""
-    from softprop_data.leaderboard.ranking import boards
-    from softprop_data.leaderboard.store import stored_entries
+    """Print the ranked boards, one per dataset and split (ties: docs/leaderboard.md); reads the store only.
 
-    made = boards(stored_entries(store), metric, dataset=dataset, split=split)
+    An entry that breaks the entry schema is left out of the boards, with one warning line for each.
+    """
+    from softprop_data.leaderboard.ranking import boards
+    from softprop_data.leaderboard.store import read_store
+
+    stored = read_store(store)
+    for problem in stored.invalid:
+        click.echo(f"warning: {problem}; left out of the board", err=True)
+    made = boards(stored.entries, metric, dataset=dataset, split=split)
     if as_json:
         print_json([shown for board in made for shown in board.to_dicts()])
         return
@@ -139,12 +145,17 @@ def show(dataset: str | None, split: str | None, metric: str, store: Path, as_js
 )
 @_metric_option
 @_store_option
-def render(output: Path, metric: str, store: Path) -> None:
-    """Write README.md, a self-contained index.html and one entries/*.json per entry."""
+@overwrite_option("Replace README.md, index.html and entries/ even where render did not write them.")
+def render(output: Path, metric: str, store: Path, overwrite: bool) -> None:
+    """Write README.md, a self-contained index.html and one entries/*.json per entry (the store is only read).
+
+    OUTPUT's other files are left alone; a README.md, index.html or entries/ file that an earlier
+    render did not write is refused unless --overwrite.
+    """
     from softprop_data.leaderboard.render import write_board
     from softprop_data.leaderboard.store import stored_entries
 
-    written = write_board(stored_entries(store), output, metric)
+    written = write_board(stored_entries(store), output, metric, overwrite=overwrite)
     click.echo(f"{output}: README.md, index.html and {len(written) - 2} entries/*.json")
 
 

@@ -12,6 +12,7 @@ from softprop_data.commands.common import (
     INPUT_FILE,
     NEW_FILE,
     count_option,
+    device_option,
     json_option,
     output_option,
     overwrite_option,
@@ -45,7 +46,7 @@ def _int_list(value: str, option: str) -> list[int]:
 
 
 def _device_option() -> Callable[[Command], Command]:
-    return click.option("--device", default="auto", show_default=True, help="auto (CUDA when present), cpu, cuda:N.")
+    return device_option("auto (CUDA when present), cpu, cuda, cuda:N or mps.")
 
 
 def _model_option() -> Callable[[Command], Command]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -9,6 +10,7 @@ import click
 
 from softprop_data.commands.common import (
     NEW_FILE,
+    finite_float,
     given_options,
     json_option,
     overwrite_option,
@@ -27,6 +29,17 @@ __all__ = ["COMMANDS"]
 _SPLIT_OPTIONS = ("method", "seed", "ratio", "val_ratio", "test_sessions", "fold", "folds", "by", "block_s", "gap_ms")
 
 
+def _ratio(ctx: click.Context, param: click.Parameter, value: str) -> tuple[float, float]:
+    """TRAIN:TEST as two finite positive numbers (``nan:1`` and ``0:1`` are bad usage)."""
+    try:
+        shares = tuple(float(part) for part in value.split(":"))
+    except ValueError:
+        shares = ()
+    if len(shares) != 2 or not all(math.isfinite(share) and share > 0 for share in shares):
+        raise click.BadParameter(f"{value!r} is not TRAIN:TEST with two positive numbers, e.g. 5:1", ctx, param)
+    return shares[0], shares[1]
+
+
 @click.command("split")
 @click.argument("target", metavar="DATASET|show")
 @click.argument("manifest", required=False, type=NEW_FILE)
@@ -38,9 +51,14 @@ _SPLIT_OPTIONS = ("method", "seed", "ratio", "val_ratio", "test_sessions", "fold
     help="How frames are assigned to parts.",
 )
 @seed_option("Salt of the stable assignment.")
-@click.option("--ratio", default="5:1", show_default=True, help="train:test, e.g. 5:1.")
+@click.option("--ratio", default="5:1", show_default=True, callback=_ratio, help="train:test, e.g. 5:1.")
 @click.option(
-    "--val-ratio", type=float, default=0.0, show_default=True, help="Share of all frames for a validation part."
+    "--val-ratio",
+    type=float,
+    default=0.0,
+    show_default=True,
+    callback=finite_float(0.0, 1.0),
+    help="Share of all frames for a validation part, in [0, 1).",
 )
 @click.option("--test-sessions", multiple=True, help="session: these sessions are the test part (repeatable).")
 @click.option(
@@ -82,7 +100,7 @@ def split(
     manifest: Path | None,
     method: str,
     seed: int,
-    ratio: str,
+    ratio: tuple[float, float],
     val_ratio: float,
     test_sessions: tuple[str, ...],
     fold: int,
@@ -109,11 +127,7 @@ def split(
     if preset is not None:
         _official_split(Path(target), preset, output, overwrite, as_json)
         return
-    try:
-        train_share, test_share = (float(part) for part in ratio.split(":"))
-    except ValueError:
-        raise click.BadParameter(f"{ratio!r} is not TRAIN:TEST, e.g. 5:1", param_hint="--ratio") from None
-    options = SplitOptions((train_share, test_share), val_ratio, test_sessions, fold, folds, by, block_s, gap_ms)
+    options = SplitOptions(ratio, val_ratio, test_sessions, fold, folds, by, block_s, gap_ms)
     written = write_split(
         Path(target),
         method,  # type: ignore[arg-type]

@@ -24,7 +24,13 @@ from softprop_data._atomic import refuse_existing, temporary_sibling
 from softprop_data.capture.registration import normalization_for
 from softprop_data.converters.base import sha256_of_paths
 from softprop_data.converters.pipeline import ConversionResult, convert
-from softprop_data.converters.plan import ConversionPlan, ConvertOptions, SessionPlan, plan_conversion
+from softprop_data.converters.plan import (
+    ConversionPlan,
+    ConvertOptions,
+    SessionPlan,
+    plan_conversion,
+    refuse_own_inputs,
+)
 from softprop_data.errors import ConversionError, RecordError
 from softprop_data.format.merge import PointBounds, merge_shards, stored_bounds
 from softprop_data.format.reader import open_dataset
@@ -83,11 +89,12 @@ def convert_sources(
             echo=echo,
         )
     destination = Path(output).absolute()
-    refuse_existing(Path(output), overwrite)
     options = options or ConvertOptions()
     paths = [Path(source).absolute() for source in sources]
     given_mapping = None if mapping_path is None else Path(mapping_path).absolute()
     plan = plan_conversion(paths, given_mapping, options)
+    refuse_own_inputs(destination, paths, plan)
+    refuse_existing(Path(output), overwrite)
     _check_unique_sessions(plan.sessions, destination)
     destination.parent.mkdir(parents=True, exist_ok=True)
     # named like every temporary sibling, so that a later write to the destination clears it if this run is killed

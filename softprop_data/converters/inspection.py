@@ -28,6 +28,7 @@ from softprop_data.capture.mapping_reader import read_mapping
 from softprop_data.capture.mapping_writer import mapping_text
 from softprop_data.converters.base import TopicInfo, sha256_of_paths
 from softprop_data.converters.plan import MAPPING_FILE, is_export_folder
+from softprop_data.converters.signatures import read_signature
 from softprop_data.converters.sources import detect_kind, open_reader
 from softprop_data.records.dataset import Registration
 
@@ -110,6 +111,12 @@ def _name(text: str, taken: set[str]) -> str:
     return name
 
 
+def _storage(path: Path) -> Storage:
+    """A ROS 2 bag's storage: its folder's files, or a bare file's content."""
+    files = sorted(item for item in path.iterdir() if item.is_file()) if path.is_dir() else [path]
+    return "mcap" if any(read_signature(item).format == "mcap" for item in files) else "sqlite3"
+
+
 def starter_mapping(path: Path, kind: str, topics: Sequence[TopicInfo]) -> CaptureMapping:
     """A mapping guessed from topic names and types: every matrix is the identity, to be edited."""
     by_role: dict[str, list[TopicInfo]] = {}
@@ -147,9 +154,7 @@ def starter_mapping(path: Path, kind: str, topics: Sequence[TopicInfo]) -> Captu
     for known in get_args(SourceKind):
         if kind == known:
             source_kind = known
-    storage: Storage | None = None
-    if source_kind == "rosbag2":
-        storage = "mcap" if any(item.suffix == ".mcap" for item in path.iterdir()) else "sqlite3"
+    storage = _storage(path) if source_kind == "rosbag2" else None
     length_unit: LengthUnit = "m" if source_kind in ("rosbag1", "rosbag2") else "mm"
     reference = cameras[0].image if cameras else ""
     return CaptureMapping(

@@ -1,4 +1,4 @@
-"""LCM event logs (``lcm-logger`` files), read with ``lcm.EventLog``.
+"""LCM event logs (``lcm-logger`` files), read event by event with every header checked (``lcm_log``).
 
 Events of the project's own types (``schemas/lcm/``, ``softprop_data.lcmtypes.softprop``) become
 capture records: the stream is the channel name (``CAM0_IMAGE``) and the stamp is the message's
@@ -27,6 +27,7 @@ import lcm
 import numpy as np
 
 from softprop_data.converters.base import BadMessage, ReaderOptions, SourceReader, TopicInfo
+from softprop_data.converters.lcm_log import Damage, LogEvent, read_log
 from softprop_data.errors import ConversionError
 from softprop_data.lcmtypes.softprop import camera_info_t, cloud_t, depth_t, image_t, pose_t
 from softprop_data.records.messages import (
@@ -43,8 +44,9 @@ from softprop_data.records.messages import (
 __all__ = ["LcmEvent", "LcmLogReader", "find_lcm_gen", "load_lcm_types"]
 
 _SOFTPROP_TYPES: tuple[type[Any], ...] = (image_t, depth_t, camera_info_t, cloud_t, pose_t)
-_EVENT_HEADER = 28  # sync word, event number, utime, channel length, data length
 _MM_PER_UNIT = {"m": 1000.0, "mm": 1.0}
+_LCM_GEN_SECONDS = 120
+_SAID_CHARACTERS = 300  # of lcm-gen's complaint, folded onto the one line of the error
 _FIX = "record the channel again, or convert with on_error='skip' to leave the event out"
 
 
@@ -140,14 +142,18 @@ def load_lcm_types(paths: Sequence[Path]) -> dict[bytes, type[Any]]:
     """Generate Python types from ``.lcm`` definitions with lcm-gen; fingerprint -> type."""
     files = _definition_files(paths)
     generator = find_lcm_gen()
+    named = ", ".join(map(str, files))
     with tempfile.TemporaryDirectory(prefix="softprop-lcm-") as folder:
         command = [str(generator), "-p", "--ppath", folder, *map(str, files)]
-        result = subprocess.run(command, capture_output=True, text=True, check=False)
+        try:
+            result = subprocess.run(command, capture_output=True, check=False, timeout=_LCM_GEN_SECONDS)
+        except (OSError, subprocess.TimeoutExpired) as error:
+            raise ConversionError(f"lcm-gen could not run on {named} ({error}); check the lcm install") from None
         if result.returncode != 0:
-            problem = result.stderr.strip() or result.stdout.strip()
-            raise ConversionError(
-                f"lcm-gen could not read {', '.join(map(str, files))} ({problem}); fix the type definitions"
-            )
+            said = (result.stderr or result.stdout).decode("utf-8", "replace")
+            printable = "".join(letter if letter.isprintable() else " " for letter in said)
+            problem = " ".join(printable.split())[:_SAID_CHARACTERS] or f"exit status {result.returncode}"
+            raise ConversionError(f"{named}: lcm-gen cannot read these type definitions ({problem}); fix them")
         return {_fingerprint(kind): kind for kind in _generated_types(_import_isolated(Path(folder)))}
 
 
@@ -165,51 +171,24 @@ class LcmLogReader(SourceReader):
 
     # -- reading events --------------------------------------------------------------------
 
-    def _open(self) -> lcm.EventLog:
+    def _events(self) -> Iterator[LogEvent]:
+        """Every event in file order; damage (a gap, a bad header, a cut end) is reported where it starts."""
         if not self.path.is_file():
             raise ConversionError(f"{self.path}: no such LCM log; check the mapping's session recording path")
         try:
-            return lcm.EventLog(str(self.path), "r")
-        except (OSError, ValueError) as error:
-            raise ConversionError(f"{self.path}: cannot open the LCM log ({error}); check the file") from error
-
-    def _events(self) -> Iterator[lcm.Event]:
-        """Every event in file order; a gap or a cut end is damage (the C reader silently skips both)."""
-        log = self._open()
-        try:
-            size, position = log.size(), 0
-            while (event := self._next_event(log, position)) is not None:
-                end = log.tell()
-                if end - position != _EVENT_HEADER + len(event.channel.encode("utf-8")) + len(event.data):
-                    self._damaged(position, event.eventnum)
-                position = end
-                yield event
-            if position != size:
-                self._damaged(position, None)
-        finally:
-            log.close()
-
-    def _next_event(self, log: lcm.EventLog, position: int) -> lcm.Event | None:
-        """The next event; one whose channel name is not UTF-8 is damage, and reading goes on after it."""
-        while True:
-            try:
-                return log.read_next_event()
-            except (UnicodeDecodeError, ValueError) as error:
-                reason = f"{self.path}: the event after byte {position} is damaged ({error}); record it again"
-                self._bad("", None, reason, key=position)
-                if log.tell() <= position:
-                    return None
-                position = log.tell()
-
-    def _damaged(self, position: int, next_event: int | None) -> None:
-        where = f"byte {position}" + ("" if next_event is None else f", before event {next_event}")
-        self._bad(
-            "",
-            None,
-            f"{self.path}: the LCM log is truncated or damaged at {where}; "
-            "record it again or cut it at the last good event",
-            key=position,
-        )
+            for item in read_log(self.path):
+                if isinstance(item, Damage):
+                    self._bad(
+                        "",
+                        None,
+                        f"{self.path}: the LCM log is truncated or damaged at byte {item.position} ({item.reason}); "
+                        "record it again or cut it at the last good event",
+                        key=item.position,
+                    )
+                    continue
+                yield item
+        except OSError as error:
+            raise ConversionError(f"{self.path}: cannot read the LCM log ({error.strerror}); check the file") from None
 
     def _bad(self, channel: str, time_ns: int | None, reason: str, *, key: int | None = None) -> None:
         """Raise, or under on_error="skip" report (once per ``key``) and go on."""
@@ -224,7 +203,7 @@ class LcmLogReader(SourceReader):
 
     # -- listing ---------------------------------------------------------------------------
 
-    def _stamp(self, event: lcm.Event, kind: type[Any] | None) -> int:
+    def _stamp(self, event: LogEvent, kind: type[Any] | None) -> int:
         if kind in _SOFTPROP_TYPES and len(event.data) >= 24:
             return int(struct.unpack_from(">q", event.data, 16)[0])  # after the fingerprint and utime
         if kind is not None:
@@ -273,12 +252,19 @@ class LcmLogReader(SourceReader):
         if not softprop_only:
             return
         for channel in channels:
-            foreign = [key for key in known[channel].fingerprints if self._types.get(key) not in _SOFTPROP_TYPES]
-            if foreign:
+            fingerprints = known[channel].fingerprints
+            foreign = [key for key in fingerprints if self._types.get(key) not in _SOFTPROP_TYPES]
+            if not foreign or (self.options.on_error == "skip" and len(foreign) < len(fingerprints)):
+                continue  # under skip, the events of foreign fingerprints are left out one by one
+            if len(foreign) < len(fingerprints):
                 raise ConversionError(
-                    f"{self.path}: channel {channel!r} holds {self._describe(foreign[0])}, not a softprop.*_t type "
-                    "(schemas/lcm/); only those convert, so map a channel of the project's types"
+                    f"{self.path}: channel {channel!r} also holds events of {self._describe(foreign[0])} "
+                    "(damaged, or another type); convert with on_error='skip' to leave them out"
                 )
+            raise ConversionError(
+                f"{self.path}: channel {channel!r} holds {self._describe(foreign[0])}, not a softprop.*_t type "
+                "(schemas/lcm/); only those convert, so map a channel of the project's types"
+            )
 
     # -- decoding --------------------------------------------------------------------------
 
@@ -306,7 +292,7 @@ class LcmLogReader(SourceReader):
             if message is not None:
                 yield LcmEvent(event.channel, event.eventnum, event.timestamp, _type_name(kind), message)
 
-    def _decode(self, event: lcm.Event, kind: type[Any], where: str) -> Any:
+    def _decode(self, event: LogEvent, kind: type[Any], where: str) -> Any:
         buffer = io.BytesIO(event.data)
         try:
             message = kind.decode(buffer)
@@ -333,7 +319,8 @@ class LcmLogReader(SourceReader):
             kind = self._types.get(event.data[:8])
             where = f"{self.path}: event {event.eventnum} on channel {event.channel!r}"
             if kind is None or kind not in _SOFTPROP_TYPES:
-                self._bad(event.channel, event.timestamp * 1000, f"{where}: not a softprop.*_t event; {_FIX}")
+                reason = f"{where}: {self._describe(event.data[:8])} is not a softprop.*_t type; {_FIX}"
+                self._bad(event.channel, event.timestamp * 1000, reason)
                 continue
             decoded = self._decode(event, kind, where)
             if decoded is None:
@@ -366,9 +353,14 @@ def _record(channel: str, message: Any, scale: float) -> Message:
         pixels = _array(message.data, "u1", (message.height, message.width, 3), "the rgb8 image")
         return ImageMessage(channel, time_ns, message.frame_id, pixels)
     if isinstance(message, depth_t):
+        shape = (message.height, message.width)
+        if message.encoding == "32FC1":  # float metres, as ROS writes it (REP 118): the scale is the metre
+            metres = _array(message.data, "<f4", shape, "the 32FC1 depth").astype(np.float32)
+            metres[~np.isfinite(metres)] = 0.0  # NaN and +-inf mean no return
+            return DepthMessage(channel, time_ns, message.frame_id, metres, 1000.0)
         if message.encoding != "16UC1":
-            raise ValueError(f"depth encoding {message.encoding!r} is not 16UC1")
-        depth = _array(message.data, "<u2", (message.height, message.width), "the 16UC1 depth").astype(np.uint16)
+            raise ValueError(f"depth encoding {message.encoding!r} is not 16UC1 or 32FC1")
+        depth = _array(message.data, "<u2", shape, "the 16UC1 depth").astype(np.uint16)
         return DepthMessage(channel, time_ns, message.frame_id, depth, float(message.depth_scale_mm))
     if isinstance(message, camera_info_t):
         info = CameraInfo(

@@ -18,10 +18,17 @@ import numpy as np
 import numpy.typing as npt
 
 from softprop_data._atomic import refuse_existing
+from softprop_data.capture.mapping import MAX_POINTS
 from softprop_data.capture.ply import read_ply
 from softprop_data.capture.registration import normalization_for
 from softprop_data.converters.base import BadMessage
-from softprop_data.converters.plan import ConversionPlan, ConvertOptions, SessionPlan, plan_conversion
+from softprop_data.converters.plan import (
+    ConversionPlan,
+    ConvertOptions,
+    SessionPlan,
+    plan_conversion,
+    refuse_own_inputs,
+)
 from softprop_data.converters.session import Calibration, SessionConverter
 from softprop_data.converters.sync import SyncReport
 from softprop_data.errors import ConversionError, RecordError
@@ -64,13 +71,16 @@ def convert(
     """Convert recordings (or one export folder) into the softprop dataset ``output``.
 
     An existing ``output`` is refused (``OutputExistsError``) unless ``overwrite``, and then
-    replaced only once the new dataset is complete.
+    replaced only once the new dataset is complete; one that is an input (a source, the mapping, a
+    file of a recording) is refused even then (``SameFileError``).
     """
     destination = Path(output)
-    refuse_existing(destination, overwrite)
     options = options or ConvertOptions()
     given_mapping = None if mapping_path is None else Path(mapping_path)
-    plan = plan_conversion([Path(source) for source in sources], given_mapping, options)
+    paths = [Path(source) for source in sources]
+    plan = plan_conversion(paths, given_mapping, options)
+    refuse_own_inputs(destination, paths, plan)
+    refuse_existing(destination, overwrite)
     return _Conversion(plan, options, destination, overwrite, progress, echo).run()
 
 
@@ -179,8 +189,16 @@ class _Conversion:
         echo(f"{converter.plan.path}: session {converter.plan.info.id}")
         for line in report.lines():
             echo("  " + line)
+        for stream in report.streams:
+            if stream.messages and not stream.used:
+                echo(
+                    f"  warning: none of the {stream.messages} messages of {stream.stream} came within "
+                    f"{report.tolerance_ms:g} ms of a frame; check its clock and the mapping's [sync.offsets_ms]"
+                )
         if converter.views_without_color:
             echo(f"  {converter.views_without_color} depth images without their colour image were left out")
+        if converter.non_finite_points:
+            echo(f"  {converter.non_finite_points} non-finite cloud points (no return) were dropped")
         if converter.frames_without_tags:
             action = "dropped" if self.plan.mapping.body.pose.on_missing == "drop" else "kept with an invalid pose"
             echo(f"  {converter.frames_without_tags} frames without a tag in view were {action}")
@@ -192,7 +210,7 @@ def _prototype(
     """The mapping's prototype PLY; a legacy folder has none, so its first cloud stands in."""
     path = plan.folder / plan.mapping.body.prototype
     if path.is_file():
-        return np.asarray(read_ply(path).points, dtype=np.float32)
+        return np.asarray(read_ply(path, max_points=MAX_POINTS).points, dtype=np.float32)
     if plan.mapping.source.kind != "deepsoro":
         raise ConversionError(
             f"{path}: the body prototype named in the mapping is missing; give a PLY of the body's points"
@@ -208,7 +226,7 @@ def _prototype(
 
 def _body(plan: ConversionPlan, options: ConvertOptions, prototype: npt.NDArray[np.float32]) -> Body:
     mapping = plan.mapping
-    rest = read_ply(plan.folder / mapping.body.rest_shape) if mapping.body.rest_shape else None
+    rest = read_ply(plan.folder / mapping.body.rest_shape, max_points=MAX_POINTS) if mapping.body.rest_shape else None
     return Body(
         name=options.body or mapping.body.name,
         size_mm=options.body_size_mm or mapping.body.size_mm,

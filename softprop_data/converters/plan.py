@@ -16,12 +16,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from softprop_data.capture.mapping import CaptureMapping, SessionMapping
+from softprop_data._atomic import refuse_same_file
+from softprop_data.capture.mapping import MAX_LENGTH_MM, MAX_POINTS, MAX_TOLERANCE_MS, CaptureMapping, SessionMapping
 from softprop_data.capture.mapping_reader import read_mapping
 from softprop_data.converters.base import OnError, sha256_of_paths
 from softprop_data.converters.deepsoro import default_mapping, is_deepsoro_folder
 from softprop_data.converters.raw import RawPattern
-from softprop_data.errors import ConversionError
+from softprop_data.errors import ConversionError, UsageError
 from softprop_data.records.dataset import NAME_PATTERN, SessionInfo
 
 __all__ = [
@@ -31,6 +32,7 @@ __all__ = [
     "SessionPlan",
     "is_export_folder",
     "plan_conversion",
+    "refuse_own_inputs",
 ]
 
 MAPPING_FILE = "mapping.toml"
@@ -51,6 +53,17 @@ class ConvertOptions:
     raw_pattern: RawPattern | None = None  # how to read an ad-hoc folder of image files
     normalization: Literal["data", "mapping"] = "data"  # fit the [-1, 1] cube to the clouds, or keep the mapping's
     prototype_points: int = 2048  # where the body's prototype must be made from the first cloud
+
+    def __post_init__(self) -> None:
+        """Refuse values outside the documented ranges (those of the mapping, schemas/mapping-1.0.md)."""
+        for name, value, high in (
+            ("tolerance_ms", self.tolerance_ms, MAX_TOLERANCE_MS),
+            ("body_size_mm", self.body_size_mm, MAX_LENGTH_MM),
+        ):
+            if value is not None and not 0 < value <= high:
+                raise UsageError(f"{name} {value!r} is outside (0, {high:g}]; give a value in that range")
+        if not 1 <= self.prototype_points <= MAX_POINTS:
+            raise UsageError(f"prototype_points {self.prototype_points!r} is outside 1..{MAX_POINTS}")
 
 
 @dataclass(frozen=True)
@@ -85,6 +98,24 @@ class ConversionPlan:
         for recording in recording_hashes:
             digest.update(recording.encode("ascii"))
         return digest.hexdigest()
+
+    def inputs(self) -> list[Path]:
+        """What the conversion reads: the mapping file, each recording, the body's prototype and rest shape."""
+        body = self.mapping.body
+        shapes = [self.folder / name for name in (body.prototype, body.rest_shape) if name]
+        return [self.mapping_file, *(session.path for session in self.sessions), *shapes]
+
+
+def refuse_own_inputs(output: Path, sources: Sequence[Path], plan: ConversionPlan) -> None:
+    """``SameFileError`` when writing ``output`` would replace a source, the mapping or a file of a recording.
+
+    Only an output that exists can be an input, so the files of recording folders are looked at only then.
+    """
+    inputs = [*sources, *plan.inputs()]
+    if output.exists() or output.is_symlink():
+        folders = [session.path for session in plan.sessions if session.path.is_dir()]
+        inputs += [file for folder in folders for file in folder.rglob("*")]
+    refuse_same_file(output, inputs)
 
 
 def is_export_folder(path: Path) -> bool:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import heapq
-import json
 import re
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass
@@ -22,17 +21,16 @@ from typing import Any, Literal, cast, get_args
 import numpy as np
 
 from softprop_data.converters.base import BadMessage, ReaderOptions, SourceReader, TopicInfo
-from softprop_data.converters.raw_files import BadFile, read_camera_info, read_cloud, read_depth, read_image
+from softprop_data.converters.raw_files import BadFile, cloud_message, depth_message, read_camera_info, read_image
 from softprop_data.errors import ConversionError
 from softprop_data.records.messages import (
     CameraInfoMessage,
-    CloudMessage,
-    DepthMessage,
     ImageMessage,
     Message,
     PoseMessage,
     StreamKind,
 )
+from softprop_data.textio import load_json, read_text
 
 __all__ = ["PatternStream", "RawCaptureReader", "RawPattern"]
 
@@ -46,6 +44,8 @@ _COLUMNS: dict[str, list[str]] = {
     "pose": ["time_ns", "parent_frame", "child_frame", *_POSE_COLUMNS],
 }
 _NUMBER = re.compile(r"\d+(?:\.\d+)?")
+CAPTURE_LIMIT_BYTES = 4 * 2**20  # capture.json lists streams: a few kB
+LISTING_LIMIT_BYTES = 256 * 2**20  # a timestamps listing has a line per file
 
 
 @dataclass(frozen=True)
@@ -108,10 +108,12 @@ class RawPattern:
 
     @classmethod
     def preset(cls, name: str) -> RawPattern:
-        """A pattern by its ``--raw-pattern`` name: ``rgbd`` (:meth:`rgbd` with its defaults)."""
+        """A pattern by its ``--raw-pattern`` name: ``rgbd`` (:meth:`rgbd`) or ``rgbd-tiff`` (TIFF depth)."""
         if name == "rgbd":
             return cls.rgbd()
-        raise ConversionError(f"raw pattern {name!r} is not one softprop-data knows; use rgbd")
+        if name == "rgbd-tiff":
+            return cls.rgbd(depth="depth/*.tif")
+        raise ConversionError(f"raw pattern {name!r} is not one softprop-data knows; use rgbd or rgbd-tiff")
 
 
 @dataclass(frozen=True)
@@ -169,6 +171,8 @@ class RawCaptureReader(SourceReader):
         """(where, row) of the stream's index.csv, streaming; ``where`` names the file, row and stream."""
         index = stream.folder / "index.csv"
         columns = _COLUMNS.get(stream.kind, ["time_ns", "frame_id", "file"])
+        if index.exists() and not index.is_file():
+            raise ConversionError(f"{index}: the index of stream {stream.name!r} is not a regular file; give a file")
         try:
             handle = index.open(newline="", encoding="utf-8")
         except OSError as error:
@@ -225,12 +229,11 @@ class RawCaptureReader(SourceReader):
         if kind in ("image", "color"):
             return ImageMessage(stream, time_ns, frame_id, read_image(path, stream))
         if kind == "depth":
-            return DepthMessage(stream, time_ns, frame_id, read_depth(path, stream), scale)
+            return depth_message(stream, time_ns, frame_id, path, scale)
         if kind == "camera_info":
             return CameraInfoMessage(stream, time_ns, frame_id, read_camera_info(path, stream))
         if kind == "cloud":
-            points, colors = read_cloud(path, stream)
-            return CloudMessage(stream, time_ns, frame_id, points * np.float32(self._scale), colors)
+            return cloud_message(stream, time_ns, frame_id, path, self._scale)
         raise ConversionError(f"{path}: stream {stream!r} of kind {kind!r} has no file format; fix the stream kind")
 
     def _bad(self, stream: str, time_ns: int | None, reason: str, source: Path) -> None:
@@ -262,12 +265,9 @@ class RawCaptureReader(SourceReader):
         listing = self.path / stream.timestamps
         wanted = {path.relative_to(self.path).as_posix(): path for path in files}
         stamps: dict[str, int] = {}
-        try:
-            lines = [line.split() for line in listing.read_text(encoding="utf-8").splitlines()]
-        except (OSError, UnicodeDecodeError) as error:
-            raise ConversionError(
-                f"{listing}: cannot read the timestamps of stream {stream.name!r} ({error})"
-            ) from None
+        what = f"timestamps of stream {stream.name!r}"
+        text = read_text(listing, what=what, limit=LISTING_LIMIT_BYTES, error=ConversionError)
+        lines = [line.split() for line in text.splitlines()]
         entries = [words for words in lines if words and not words[0].startswith("#")]
         for number, words in enumerate(entries):
             for place, word in enumerate(words):
@@ -302,15 +302,12 @@ class RawCaptureReader(SourceReader):
 
 
 def _read_capture(path: Path) -> list[_Stream]:
-    try:
-        description = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as error:
+    if not path.exists():
         raise ConversionError(
-            f"{path}: cannot read capture.json ({error.strerror}); a raw capture session folder needs one "
+            f"{path}: no capture.json; a raw capture session folder needs one "
             "(schemas/raw-capture-1.0.md); for another layout pass --raw-pattern (a RawPattern in Python)"
-        ) from error
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise ConversionError(f"{path}: not valid JSON ({error}); fix or rewrite capture.json") from None
+        )
+    description = load_json(path, what="capture.json", limit=CAPTURE_LIMIT_BYTES, error=ConversionError)
     if not isinstance(description, dict) or description.get("format") != RAW_FORMAT:
         raise ConversionError(f"{path}: 'format' is not {RAW_FORMAT!r}; this is not a softprop raw capture")
     version = str(description.get("version", ""))

@@ -1,26 +1,48 @@
-"""The files of a raw capture: images, 16-bit depth PNGs, camera-info JSON and clouds (PLY or PCD).
+"""The files of a raw capture: images, depth images, camera-info JSON and clouds (PLY or PCD).
 
 Each reader names the file and its stream in a ``BadFile`` error (which the raw reader skips under
 ``on_error="skip"``); images that declare more than ``MAX_PIXELS`` are refused before decoding.
+Depth is a single-channel 16-bit PNG or TIFF (depth units, ``depth_scale_mm`` mm each) or a 32-bit
+float TIFF in metres. A cloud's non-finite points (an organised PCD's pixels without a return)
+are dropped and counted; a cloud left with no point is a bad file.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import stat
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
 import numpy.typing as npt
 
-from softprop_data._open3d import open3d
-from softprop_data.capture.ply import read_ply
+from softprop_data.capture.pcd import PcdData, parse_pcd
+from softprop_data.capture.ply import PlyData, read_ply
 from softprop_data.errors import ConversionError, SoftPropError
-from softprop_data.format.imagecodec import MAX_PIXELS, declared_size
-from softprop_data.records.messages import CameraInfo, EncodedImage
+from softprop_data.format.imagecodec import MAX_PIXELS, declared_size, is_tiff
+from softprop_data.records.messages import CameraInfo, CloudMessage, DepthMessage, EncodedImage
 
-__all__ = ["BadFile", "read_camera_info", "read_cloud", "read_depth", "read_image", "read_pcd"]
+__all__ = [
+    "MAX_FILE_BYTES",
+    "BadFile",
+    "CloudFile",
+    "cloud_message",
+    "depth_message",
+    "read_camera_info",
+    "read_cloud",
+    "read_cloud_file",
+    "read_depth",
+    "read_image",
+    "read_pcd",
+]
+
+MAX_FILE_BYTES = 256 * 2**20
+"""256 MiB: the largest file of one message (an image, a depth image, a cloud) a raw capture may hold."""
+MAX_CLOUD_POINTS = 10_000_000
+MM_PER_M = 1000.0  # float depth is in metres (REP 118), whatever depth_scale_mm says of integer depth
 
 
 class BadFile(ConversionError):
@@ -28,7 +50,16 @@ class BadFile(ConversionError):
 
 
 def _bytes(path: Path, stream: str) -> bytes:
+    """The file's bytes; a FIFO or device (which would never end) and a file over the limit are bad files."""
     try:
+        status = os.stat(path)
+        if not stat.S_ISREG(status.st_mode):
+            raise BadFile(f"{path}: the file of stream {stream!r} is not a regular file (a folder, FIFO or device)")
+        if status.st_size > MAX_FILE_BYTES:
+            raise BadFile(
+                f"{path}: the file of stream {stream!r} is {status.st_size} bytes, over the "
+                f"{MAX_FILE_BYTES // 2**20} MiB limit of one message; replace it"
+            )
         return path.read_bytes()
     except OSError as error:
         raise BadFile(f"{path}: cannot read the file of stream {stream!r} ({error.strerror}); restore it") from None
@@ -38,6 +69,8 @@ def _decode(data: bytes, flags: int, path: Path, stream: str, what: str) -> npt.
     size = declared_size(data)
     if size is not None and size[0] * size[1] > MAX_PIXELS:
         raise BadFile(f"{path}: this {what} of stream {stream!r} declares {size[0]}x{size[1]} pixels; replace it")
+    if size is None and is_tiff(data):
+        raise BadFile(f"{path}: this TIFF {what} of stream {stream!r} declares no readable size; replace it")
     pixels = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flags) if data else None
     if pixels is None:
         raise BadFile(f"{path}: OpenCV cannot decode this {what} of stream {stream!r}; it is corrupt, replace it")
@@ -55,14 +88,25 @@ def read_image(path: Path, stream: str) -> npt.NDArray[np.uint8] | EncodedImage:
     return np.ascontiguousarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
 
 
-def read_depth(path: Path, stream: str) -> npt.NDArray[np.uint16]:
+def read_depth(path: Path, stream: str) -> npt.NDArray[np.uint16] | npt.NDArray[np.float32]:
+    """A 16-bit depth image (PNG or TIFF) as uint16, or a 32-bit float one (TIFF, metres) with non-finite as 0."""
     depth = _decode(_bytes(path, stream), cv2.IMREAD_UNCHANGED, path, stream, "depth image")
-    if depth.dtype != np.uint16 or depth.ndim != 2:
-        raise BadFile(
-            f"{path}: depth of stream {stream!r} is {depth.dtype} with shape {depth.shape}, not a 16-bit "
-            "single-channel PNG; write depth in uint16 units with depth_scale_mm"
-        )
-    return depth.astype(np.uint16)
+    if depth.ndim == 2 and depth.dtype == np.uint16:
+        return depth.astype(np.uint16)
+    if depth.ndim == 2 and depth.dtype == np.float32:
+        metres = depth.astype(np.float32)
+        metres[~np.isfinite(metres)] = 0.0  # NaN and inf mean no return, as 0 does
+        return metres
+    raise BadFile(
+        f"{path}: depth of stream {stream!r} is {depth.dtype} with shape {depth.shape}, not a single-channel "
+        "16-bit PNG or TIFF (depth units) or a 32-bit float TIFF (metres); write depth in one of those"
+    )
+
+
+def depth_message(stream: str, time_ns: int, frame_id: str, path: Path, depth_scale_mm: float) -> DepthMessage:
+    """The depth image at ``path``: integer depth in ``depth_scale_mm`` mm per unit, float depth in metres."""
+    depth = read_depth(path, stream)
+    return DepthMessage(stream, time_ns, frame_id, depth, MM_PER_M if depth.dtype == np.float32 else depth_scale_mm)
 
 
 def read_camera_info(path: Path, stream: str) -> CameraInfo:
@@ -75,30 +119,57 @@ def read_camera_info(path: Path, stream: str) -> CameraInfo:
         intrinsics = np.asarray(calibration["intrinsics"], dtype=np.float64).reshape(3, 3)
         distortion = np.asarray(calibration.get("distortion", []), dtype=np.float64).reshape(-1)
         return CameraInfo(width, height, intrinsics, distortion, str(calibration.get("distortion_model", "plumb_bob")))
-    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
+    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError, RecursionError) as error:
         raise BadFile(
             f"{path}: not a camera info JSON of stream {stream!r} ({type(error).__name__}: {error}); it needs width, "
             "height and intrinsics (3x3 rows) or Open3D's intrinsic_matrix"
         ) from None
 
 
-def read_cloud(path: Path, stream: str) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None]:
-    if path.suffix.lower() == ".pcd":
-        return read_pcd(path, stream)
+class CloudFile(NamedTuple):
+    """A cloud file's finite points (the file's unit), their colours, and how many non-finite points were dropped."""
+
+    points: npt.NDArray[np.float32]
+    colors: npt.NDArray[np.uint8] | None
+    non_finite: int
+
+
+def read_cloud_file(path: Path, stream: str, *, pcd: bool | None = None) -> CloudFile:
+    """The finite points of a PCD (``pcd``, by default a ``.pcd`` name) or PLY file; one without any is bad."""
     try:
-        ply = read_ply(path)
+        if path.suffix.lower() == ".pcd" if pcd is None else pcd:
+            cloud: PcdData | PlyData = parse_pcd(_bytes(path, stream), path)
+        else:
+            cloud = read_ply(path, max_points=MAX_CLOUD_POINTS)
+    except BadFile:
+        raise
     except SoftPropError as error:
         raise BadFile(f"{error} (stream {stream!r})") from None
-    return ply.points, ply.colors
+    finite = np.all(np.isfinite(cloud.points), axis=1)
+    dropped = int(len(finite) - np.count_nonzero(finite))
+    if dropped == len(finite):
+        raise BadFile(
+            f"{path}: the cloud of stream {stream!r} has no finite point ({dropped} non-finite dropped); "
+            "replace it, or pass --on-error skip to leave it out"
+        )
+    colors = None if cloud.colors is None else cloud.colors[finite]
+    return CloudFile(cloud.points[finite], colors, dropped)
+
+
+def cloud_message(stream: str, time_ns: int, frame_id: str, path: Path, mm_per_unit: float) -> CloudMessage:
+    """The cloud file at ``path`` as a message in mm, with the count of non-finite points dropped."""
+    cloud = read_cloud_file(path, stream)
+    points = cloud.points * np.float32(mm_per_unit)
+    return CloudMessage(stream, time_ns, frame_id, points, cloud.colors, cloud.non_finite)
+
+
+def read_cloud(path: Path, stream: str) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None]:
+    """The finite points and their colours of a ``.pcd`` or ``.ply`` file."""
+    cloud = read_cloud_file(path, stream)
+    return cloud.points, cloud.colors
 
 
 def read_pcd(path: Path, stream: str) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None]:
-    """Points (in the file's unit) and colours of stream ``stream``'s PCD file, read with open3d."""
-    if not path.is_file():
-        raise BadFile(f"{path}: no such PCD file (stream {stream!r}); restore it")
-    cloud = open3d().io.read_point_cloud(str(path), format="pcd")
-    points = np.asarray(cloud.points, dtype=np.float32).reshape(-1, 3)
-    if len(points) == 0 and path.stat().st_size > 0:
-        raise BadFile(f"{path}: open3d read no points from this PCD file (stream {stream!r}); check or replace it")
-    colors = np.round(np.asarray(cloud.colors) * 255).astype(np.uint8) if cloud.has_colors() else None
-    return points, colors
+    """The finite points (in the file's unit) and colours of stream ``stream``'s PCD file, whatever its name."""
+    cloud = read_cloud_file(path, stream, pcd=True)
+    return cloud.points, cloud.colors

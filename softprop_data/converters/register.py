@@ -16,13 +16,14 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from softprop_data._atomic import refuse_existing_file
 from softprop_data.capture.cleaning import crop_mask
 from softprop_data.capture.depth import check_depth_size, depth_to_points
 from softprop_data.capture.mapping import CaptureMapping, ViewMapping
 from softprop_data.capture.mapping_writer import write_mapping
 from softprop_data.capture.registration import RegisteredView, register_views
 from softprop_data.converters.base import ReaderOptions, SourceReader
-from softprop_data.converters.plan import plan_conversion
+from softprop_data.converters.plan import plan_conversion, refuse_own_inputs
 from softprop_data.converters.sources import open_session_reader
 from softprop_data.errors import ConversionError
 from softprop_data.records.dataset import Registration
@@ -71,9 +72,17 @@ def register_extrinsics(
     frames: int = 5,
     max_distance_mm: float = 20.0,
     min_fitness: float = 0.5,
+    overwrite: bool = False,
 ) -> dict[str, RegisteredView]:
-    """Register the views of the target recording ``source``; write the updated mapping to ``output``."""
+    """Register the views of the target recording ``source``; write the updated mapping to ``output``.
+
+    An existing ``output`` is refused (``OutputExistsError``) unless ``overwrite``; the mapping read, or
+    another input, is refused even then (``SameFileError``): the registered mapping is a new file.
+    """
     plan = plan_conversion([Path(source)], None if mapping_path is None else Path(mapping_path))
+    destination = Path(output)
+    refuse_own_inputs(destination, [Path(source)], plan)
+    refuse_existing_file(destination, overwrite)
     mapping = plan.mapping
     if len(mapping.views) < 2:
         raise ConversionError(f"{source}: the mapping has {len(mapping.views)} view; registration needs at least two")
@@ -105,7 +114,6 @@ def register_extrinsics(
         )
         for view in mapping.views
     )
-    destination = Path(output)
     destination.parent.mkdir(parents=True, exist_ok=True)
     moved = _relocated(mapping, plan.folder, destination.parent)
     write_mapping(destination, dataclasses.replace(moved, views=views))

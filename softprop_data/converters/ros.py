@@ -8,8 +8,9 @@ Humble types. What each supported type becomes:
   16UC1 a uint16 ``DepthMessage`` in mm (REP 118), 32FC1 a float32 one in metres (non-finite -> 0).
 - ``sensor_msgs/msg/CompressedImage``: JPEG or PNG, kept as its bytes in an ``EncodedImage``.
 - ``sensor_msgs/msg/CameraInfo``: a ``CameraInfoMessage``.
-- ``sensor_msgs/msg/PointCloud2``: a ``CloudMessage`` of the finite points, with packed ``rgb``
-  / ``rgba`` or separate ``r g b`` colours where present.
+- ``sensor_msgs/msg/PointCloud2``: a ``CloudMessage`` of the finite points (the others counted in
+  ``non_finite``; a cloud with none is a bad message), with packed ``rgb`` / ``rgba`` or separate
+  ``r g b`` colours where present.
 - ``geometry_msgs/msg/PoseStamped`` (child frame = the topic), ``geometry_msgs/msg/TransformStamped``
   and ``tf2_msgs/msg/TFMessage`` (one record per transform): ``PoseMessage``.
 
@@ -39,6 +40,7 @@ from rosbags.typesys.store import Typestore
 
 from softprop_data.capture.transforms import matrix_from_quaternion
 from softprop_data.converters.base import BadMessage, ReaderOptions, SourceReader, TopicInfo
+from softprop_data.converters.signatures import RecordingFormat, RosbagsPath, read_signature, rosbags_alias
 from softprop_data.errors import ConversionError
 from softprop_data.format.imagecodec import MAX_PIXELS, declared_size
 from softprop_data.records.messages import (
@@ -51,6 +53,7 @@ from softprop_data.records.messages import (
     Message,
     PoseMessage,
 )
+from softprop_data.textio import read_text
 
 __all__ = ["RosbagReader"]
 
@@ -66,8 +69,9 @@ _IMAGE_LAYOUTS = {  # encoding -> (channels, numpy type code)
     "16uc1": (1, "u2"),
     "32fc1": (1, "f4"),
 }
+_METADATA_BYTES = 16 * 2**20  # a ROS 2 bag's metadata.yaml lists its topics and files: a few kB
+_SAID_CHARACTERS = 300  # of a back end's complaint, folded onto the one line of the error
 _POINT_TYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}  # PointField.datatype
-_ROS2_STORAGE = {".mcap", ".db3"}
 
 
 @cache
@@ -104,14 +108,18 @@ class RosbagReader(SourceReader):
 
     def __init__(self, path: Path, options: ReaderOptions | None = None) -> None:
         super().__init__(path, options)
-        self.kind = _kind(self.path)
+        self.kind, self._format = _recording(self.path)
         self._reader: AnyReader | None = None
+        self._alias: RosbagsPath | None = None  # a bag file of another name, linked under its suffix for rosbags
         self._scale = 1000.0 if self.options.length_unit == "m" else 1.0
 
     def close(self) -> None:
         reader, self._reader = self._reader, None
         if reader is not None:
             reader.close()
+        alias, self._alias = self._alias, None
+        if alias is not None:
+            alias.cleanup()
 
     def topics(self) -> list[TopicInfo]:
         """Every (topic, type) with its count and header-stamp span (bag time where there is no header).
@@ -141,9 +149,15 @@ class RosbagReader(SourceReader):
 
     def _open(self) -> AnyReader:
         if self._reader is None:
+            if self.path.is_dir():  # rosbags reads metadata.yaml whole, so a FIFO or a huge file is refused first
+                read_text(
+                    self.path / "metadata.yaml", what="bag metadata", limit=_METADATA_BYTES, error=ConversionError
+                )
             fallback = _ros2_store() if self.kind == "rosbag2" else _ros1_store()
+            if self._format is not None and self._alias is None:
+                self._alias = rosbags_alias(self.path, self._format)
             try:
-                reader = AnyReader([self.path], default_typestore=fallback)
+                reader = AnyReader([self._alias.path if self._alias else self.path], default_typestore=fallback)
                 reader.open()
             except Exception as error:  # rosbags and its storage back ends raise assorted errors on damage
                 raise self._damaged(error) from error
@@ -162,9 +176,10 @@ class RosbagReader(SourceReader):
             yield item
 
     def _damaged(self, error: Exception) -> ConversionError:
+        said = " ".join("".join(letter if letter.isprintable() else " " for letter in str(error)).split())
         return ConversionError(
-            f"{self.path}: the bag is truncated or damaged ({type(error).__name__}: {error}); copy it again from "
-            "the recorder, or repair it (ROS 1: rosbag reindex; ROS 2: ros2 bag reindex)"
+            f"{self.path}: the bag is truncated or damaged ({type(error).__name__}: {said[:_SAID_CHARACTERS]}); "
+            "copy it again from the recorder, or repair it (ROS 1: rosbag reindex; ROS 2: ros2 bag reindex)"
         )
 
     def _requested(self, topics: Collection[str]) -> list[Connection]:
@@ -225,13 +240,21 @@ class RosbagReader(SourceReader):
             ) from error
 
 
-def _kind(path: Path) -> str:
-    if path.is_dir() or (path.is_file() and path.suffix in _ROS2_STORAGE):
-        return "rosbag2"
-    if path.is_file() and path.suffix == ".bag":
-        return "rosbag1"
-    what = "does not exist" if not path.exists() else "is neither a ROS 1 .bag file nor a ROS 2 bag folder"
-    raise ConversionError(f"{path}: {what}; give the .bag file (ROS 1) or the bag folder holding metadata.yaml (ROS 2)")
+def _recording(path: Path) -> tuple[str, RecordingFormat | None]:
+    """rosbag1 or rosbag2, by content, and the format of a bag file (None for a ROS 2 bag folder)."""
+    give = "give the .bag file (ROS 1), or the bag folder holding metadata.yaml or its .mcap or .db3 file (ROS 2)"
+    if path.is_dir():
+        if not (path / "metadata.yaml").is_file():
+            raise ConversionError(f"{path}: a folder without metadata.yaml, so not a ROS 2 bag; {give}")
+        return "rosbag2", None
+    if not path.exists():
+        raise ConversionError(f"{path}: does not exist; {give}")
+    signature = read_signature(path)
+    if signature.format not in ("rosbag1", "mcap", "sqlite3"):
+        raise ConversionError(
+            f"{path}: is neither a ROS 1 .bag file nor a ROS 2 bag folder, but {signature.looks_like}; {give}"
+        )
+    return ("rosbag1" if signature.format == "rosbag1" else "rosbag2"), signature.format
 
 
 def _stamp(header: Any, bag_ns: int) -> int:
@@ -352,15 +375,14 @@ def _cloud(where: _Where, message: Any) -> list[Message]:
     big = bool(message.is_bigendian)
     xyz = np.stack([_column(where, rows, fields[axis], big) for axis in "xyz"], axis=1)
     finite = np.all(np.isfinite(xyz), axis=1)
+    dropped = int(len(finite) - np.count_nonzero(finite))
+    if dropped == len(finite):
+        raise where.error(f"PointCloud2 {where.on} has no finite point ({dropped} non-finite); pass --on-error skip")
     colors = _colors(where, rows, fields, big)
+    points = (xyz[finite] * where.scale).astype(np.float32)
+    frame = str(message.header.frame_id)
     return [
-        CloudMessage(
-            where.topic,
-            where.time_ns,
-            str(message.header.frame_id),
-            (xyz[finite] * where.scale).astype(np.float32),
-            None if colors is None else colors[finite],
-        )
+        CloudMessage(where.topic, where.time_ns, frame, points, None if colors is None else colors[finite], dropped)
     ]
 
 

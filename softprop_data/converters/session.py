@@ -25,7 +25,7 @@ from softprop_data.converters.sync import SyncedFrame, Synchroniser, SyncReport
 from softprop_data.errors import ConversionError
 from softprop_data.format.imagecodec import decode_image
 from softprop_data.records.dataset import ExternalView, Frame, InternalCamera, Registration
-from softprop_data.records.messages import CameraInfo, Message
+from softprop_data.records.messages import CameraInfo, CloudMessage, Message
 
 __all__ = ["Calibration", "SessionConverter"]
 
@@ -66,6 +66,7 @@ class SessionConverter:
         self.bad = bad
         self.assembler: FrameAssembler | None = None  # made anew by each frames()
         self.synchroniser: Synchroniser | None = None
+        self.non_finite_points = 0  # cloud points the reader dropped for a NaN or inf, for the report
         reader_options = ReaderOptions(mapping.source.length_unit, options.on_error, bad.append)
         self.reader = open_session_reader(plan.path, mapping, reader_options, options.raw_pattern)
 
@@ -210,7 +211,10 @@ class SessionConverter:
         """Every frame of the recording, from its first message; each call starts again from the beginning."""
         self.synchroniser = sync = self._synchroniser()
         self.assembler = assembler = FrameAssembler(self.mapping, calibration.views, decode_image, self.where)
+        self.non_finite_points = 0
         for message in self._monotonic(self.reader.messages(sync.streams)):
+            if isinstance(message, CloudMessage):
+                self.non_finite_points += message.non_finite
             if progress is not None and message.stream == sync.anchor:
                 progress(1)
             yield from _assembled(assembler, sync.push(message))

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from softprop_data._atomic import atomic_destination, refuse_existing_file
+from softprop_data._atomic import atomic_destination, check_output_folder, refuse_existing_file, refuse_same_file
 from softprop_data.figures.errors import FigureError
 
 __all__ = ["FORMATS", "check_destination", "figure_format", "new_figure", "save_figure"]
@@ -22,9 +23,14 @@ def new_figure(width_in: float, height_in: float) -> Figure:
     return figure
 
 
-def check_destination(path: Path, overwrite: bool) -> str:
-    """The image format of a new figure at ``path``; an existing file is refused unless ``overwrite``."""
+def check_destination(path: Path, overwrite: bool, inputs: Iterable[Path | None] = ()) -> str:
+    """The image format of a new figure at ``path``; an existing file is refused unless ``overwrite``.
+
+    A ``path`` that is one of the figure's ``inputs`` is refused even with ``overwrite``.
+    """
+    refuse_same_file(path, inputs, inside=False)
     refuse_existing_file(path, overwrite)
+    check_output_folder(path)
     return figure_format(path)
 
 

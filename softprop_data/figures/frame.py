@@ -85,7 +85,7 @@ def show_frame(
     An existing ``output`` is refused unless ``overwrite``.
     """
     destination = Path(output)
-    check_destination(destination, overwrite)
+    check_destination(destination, overwrite, (Path(dataset_path), None if submission is None else Path(submission)))
     scene = _read_scene(Path(dataset_path), frame_uid, view, None if submission is None else Path(submission))
     # the error panel's axes follow the projected prediction, which can be taller than the image: leave it room
     figure = new_figure(15.0, 10.5)

@@ -1,4 +1,8 @@
-"""Checks of stored values: rigid transforms (shared by the writer and the validator), dtypes, finiteness."""
+"""Checks of stored values shared by the writer, the validator and the reader: rigid transforms, intrinsics,
+positive sizes, dtypes, finiteness.
+
+Each ``*_problem`` function says why a value is wrong (a phrase to follow its HDF5 path), or None.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +12,16 @@ import h5py
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["RIGID_TOLERANCE", "all_finite", "dtype_matches", "rigid_problem"]
+__all__ = [
+    "RIGID_TOLERANCE",
+    "all_finite",
+    "dtype_matches",
+    "finite_problem",
+    "focal_problem",
+    "intrinsics_problem",
+    "positive_problem",
+    "rigid_problem",
+]
 
 _BLOCK_ROWS = 1 << 20
 
@@ -32,6 +45,35 @@ def rigid_problem(matrix: npt.NDArray[Any]) -> str | None:
     determinant = float(np.linalg.det(rotation))
     if abs(determinant - 1.0) > RIGID_TOLERANCE:
         return f"has a rotation with determinant {determinant:.6f}, expected +1 (a reflection?)"
+    return None
+
+
+def finite_problem(values: npt.ArrayLike) -> str | None:
+    """Why ``values`` are not all finite numbers, or None."""
+    if not np.all(np.isfinite(np.asarray(values, dtype=np.float64))):
+        return "holds NaN or infinite values"
+    return None
+
+
+def focal_problem(matrix: npt.NDArray[Any]) -> str | None:
+    """Why a 3x3 pinhole matrix has no positive focal lengths or K[2, 2] != 1, or None."""
+    if not (matrix[0, 0] > 0 and matrix[1, 1] > 0 and matrix[2, 2] == 1.0):
+        return "must have positive focal lengths fx, fy and K[2, 2] = 1"
+    return None
+
+
+def intrinsics_problem(matrix: npt.ArrayLike) -> str | None:
+    """Why ``matrix`` is not a usable 3x3 pinhole intrinsics matrix (finite, fx, fy > 0, K[2, 2] = 1), or None."""
+    array = np.asarray(matrix, dtype=np.float64)
+    if array.shape != (3, 3):
+        return f"has shape {array.shape}, expected (3, 3)"
+    return finite_problem(array) or focal_problem(array)
+
+
+def positive_problem(value: float) -> str | None:
+    """Why ``value`` is not a positive finite number, or None."""
+    if not (np.isfinite(value) and value > 0):
+        return f"is {value}, not a positive finite number"
     return None
 
 

@@ -9,22 +9,29 @@ readers load, so these record sets document the layout rather than make it loada
 Licence, citation, url, description and version come, in this order, from what the caller
 passes, from root attributes of those names (``license``, ``citation``, ``url``,
 ``description``, ``version``), or from the same keys where every session's metadata agrees.
-``datePublished`` defaults to the file's ``created_utc`` date.
+``datePublished`` defaults to the file's ``created_utc`` date. Whatever their source, ``version``
+must be semantic (MAJOR.MINOR.PATCH), ``datePublished`` ISO 8601, ``license`` an SPDX expression or
+an http(s) URL and ``url`` an http(s) URL, so the card is one a Croissant validator accepts: a bad
+value passed by the caller is a ``UsageError``, one stored in the file a ``DatasetError``.
 """
 
 from __future__ import annotations
 
+import datetime
 import hashlib
 import json
 import os
+import re
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from softprop_data._atomic import atomic_destination, refuse_existing_file
+from softprop_data._atomic import atomic_destination, check_output_folder, refuse_existing_file, refuse_same_file
+from softprop_data.errors import DatasetError, UsageError
 from softprop_data.format.hdf5 import attribute_text
 from softprop_data.format.reader import SoftPropDataset, open_dataset
+from softprop_data.textio import dumps_strict
 
 __all__ = ["CONFORMS_TO", "CROISSANT_CONTEXT", "CardInfo", "CardResult", "dataset_card", "write_card"]
 
@@ -74,6 +81,13 @@ HDF5_MEDIA_TYPE = "application/x-hdf5"
 FILE_ID = "softprop-file"
 _RECOMMENDED = ("license", "citeAs", "datePublished", "version")
 _CHUNK = 1 << 20
+_SEMVER = re.compile(
+    r"(0|[1-9]\d*)\.(0|[1-9]\d*)\.(0|[1-9]\d*)"
+    r"(-[0-9A-Za-z-]+(\.[0-9A-Za-z-]+)*)?(\+[0-9A-Za-z-]+(\.[0-9A-Za-z-]+)*)?"
+)
+_SPDX_ID = re.compile(r"(LicenseRef-|DocumentRef-[0-9A-Za-z.-]+:LicenseRef-)?[0-9A-Za-z][0-9A-Za-z.+-]*")
+_URL = re.compile(r"https?://[^\s\"'<>\\^`{|}]+")
+_SPDX_OPERATORS = {"AND", "OR", "WITH"}
 
 
 @dataclass(frozen=True)
@@ -110,13 +124,16 @@ def write_card(
 ) -> CardResult:
     """Write the Croissant card of ``dataset_path`` to ``output`` (JSON-LD), atomically.
 
-    An existing ``output`` is refused (``OutputExistsError``) unless ``overwrite``; a folder always is.
+    An existing ``output`` is refused (``OutputExistsError``) unless ``overwrite``; a folder, or the
+    dataset itself (``SameFileError``), always is.
     """
     destination = Path(output)
+    refuse_same_file(destination, [Path(dataset_path)], inside=False)
     refuse_existing_file(destination, overwrite)
+    check_output_folder(destination)
     card = dataset_card(dataset_path, info, progress=progress)
     with atomic_destination(destination) as temporary:
-        temporary.write_text(json.dumps(card, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+        temporary.write_text(dumps_strict(card, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
     missing = tuple(name for name in _RECOMMENDED if name not in card)
     return CardResult(destination, card["distribution"][0]["sha256"], missing)
 
@@ -130,6 +147,7 @@ def dataset_card(
     """The Croissant 1.0 JSON-LD document describing the softprop file at ``dataset_path``."""
     path = Path(dataset_path)
     given = info or CardInfo()
+    check_card_info(given)
     with open_dataset(path) as dataset:
         metadata = _metadata(dataset, given)
         schema_version = attribute_text(dataset.file.attrs.get("schema_version", ""))
@@ -178,10 +196,67 @@ def _stored(dataset: SoftPropDataset, key: str) -> str | None:
     return None
 
 
+def _is_spdx_expression(text: str) -> bool:
+    """An SPDX licence expression: ids joined by AND, OR or WITH, with balanced parentheses."""
+    tokens = text.replace("(", " ( ").replace(")", " ) ").split()
+    depth, expect_id = 0, True
+    for token in tokens:
+        if token == "(" and expect_id:
+            depth += 1
+        elif token == ")" and not expect_id and depth > 0:
+            depth -= 1
+        elif token in _SPDX_OPERATORS and not expect_id:
+            expect_id = True
+        elif expect_id and token not in _SPDX_OPERATORS and _SPDX_ID.fullmatch(token.removesuffix("+")):
+            expect_id = False
+        else:
+            return False
+    return bool(tokens) and depth == 0 and not expect_id
+
+
+def _is_iso_date(text: str) -> bool:
+    if not re.fullmatch(r"\d{4}-?\d{2}-?\d{2}([T ][0-9:.,+\-Z]+)?", text):
+        return False
+    try:
+        datetime.datetime.fromisoformat(text.replace("Z", "+00:00"))
+    except ValueError:
+        return False
+    return True
+
+
+_RULES: dict[str, tuple[str, Callable[[str], bool], str]] = {
+    "version": ("--version", lambda text: _SEMVER.fullmatch(text) is not None, "MAJOR.MINOR.PATCH, e.g. 1.0.0"),
+    "date_published": ("--date-published", _is_iso_date, "an ISO 8601 date, e.g. 2026-01-31"),
+    "license": (
+        "--license",
+        lambda text: _is_spdx_expression(text) or _URL.fullmatch(text) is not None,
+        "an SPDX licence id (e.g. CC-BY-4.0) or an http(s) URL",
+    ),
+    "url": ("--url", lambda text: _URL.fullmatch(text) is not None, "an http(s) URL"),
+}
+
+
+def check_card_info(info: CardInfo) -> None:
+    """Raise ``UsageError`` for a caller's version, date, licence or url that a Croissant card cannot hold."""
+    for key, (option, valid, wanted) in _RULES.items():
+        value = getattr(info, key)
+        if value is not None and not valid(value):
+            raise UsageError(f"{option} {value!r} is not {wanted}; the card was not written")
+
+
+def _checked_stored(dataset: SoftPropDataset, key: str, value: str | None) -> str | None:
+    option, valid, wanted = _RULES[key]
+    if value is not None and not valid(value):
+        raise DatasetError(f"{dataset.path}: its {key} metadata {value!r} is not {wanted}; pass {option} to give one")
+    return value
+
+
 def _metadata(dataset: SoftPropDataset, given: CardInfo) -> dict[str, Any]:
     chosen = {field.name: getattr(given, field.name) for field in fields(CardInfo)}
     for key in ("description", "url", "license", "citation", "version"):
         chosen[key] = chosen[key] or _stored(dataset, key)
+        if key in _RULES:
+            chosen[key] = _checked_stored(dataset, key, chosen[key])
     created = attribute_text(dataset.file.attrs.get("created_utc", ""))
     document = {
         "name": chosen["name"] or dataset.name,

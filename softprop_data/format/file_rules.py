@@ -15,7 +15,7 @@ import h5py
 import numpy as np
 
 from softprop_data.errors import DatasetError
-from softprop_data.format.checks import dtype_matches
+from softprop_data.format.checks import dtype_matches, focal_problem
 from softprop_data.format.fingerprint import fingerprint_of_file
 from softprop_data.format.hdf5 import attribute_text
 from softprop_data.format.imagecodec import decode_image
@@ -81,9 +81,9 @@ class FileRules:
         node = file.get(path)
         if not isinstance(node, h5py.Dataset) or node.shape != (3, 3):
             return
-        matrix = np.asarray(node[()], dtype=np.float64)
-        if not (matrix[0, 0] > 0 and matrix[1, 1] > 0 and matrix[2, 2] == 1.0):
-            self.report(path, "must have positive focal lengths fx, fy and K[2, 2] = 1")
+        problem = focal_problem(np.asarray(node[()], dtype=np.float64))
+        if problem is not None:
+            self.report(path, problem)
 
     def _check_session(self, file: h5py.File, session: str, names: dict[str, list[str]]) -> None:
         base = f"/sessions/{session}"

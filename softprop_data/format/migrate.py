@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from softprop_data._atomic import atomic_destination, temporary_sibling
+from softprop_data._atomic import atomic_destination, refuse_same_file, temporary_sibling
 from softprop_data.errors import MigrationError, SoftPropError
 from softprop_data.format.hdf5 import attribute_text, open_hdf5
 from softprop_data.format.schema import parse_version, supported_version
@@ -93,8 +93,7 @@ def migrate(source: str | os.PathLike[str], destination: str | os.PathLike[str])
     from softprop_data.format.validate import validate
 
     source_path, destination_path = Path(source), Path(destination)
-    if source_path.resolve() == destination_path.resolve():
-        raise MigrationError(f"{source_path}: migrate writes a new file; give a different -o destination")
+    refuse_same_file(destination_path, [source_path], inside=False)
     version = _file_version(source_path)
     current = supported_version()
     if version[:2] > current[:2]:

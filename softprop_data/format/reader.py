@@ -4,6 +4,9 @@ Frames are addressed by a global index (sessions in ``/sessions@order``, frames 
 or by uid. Nothing but the small header is read until asked for. Files are untrusted: opening
 refuses links, virtual or external data, absurd shapes and compression bombs
 (``softprop_data.format.safety``), and any h5py failure on damaged data becomes a ``DatasetError``.
+Opening also checks the header's values as ``validate`` does (``check_header``: finite intrinsics
+with positive focal lengths, rigid camera poses and extrinsics, a positive normalisation scale), and
+every cloud read is checked for NaN, so that no command scores or draws what ``validate`` rejects.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from softprop_data.errors import DatasetError, IncompleteDatasetError, SchemaError
+from softprop_data.format.checks import finite_problem, intrinsics_problem, positive_problem, rigid_problem
 from softprop_data.format.fingerprint import StoredImage
 from softprop_data.format.hdf5 import (
     Members,
@@ -83,6 +87,7 @@ class SoftPropDataset:
             raise IncompleteDatasetError(
                 f"{where}: /@complete is not set, so the writer did not finish; convert the source again"
             )
+        self.check_header()
 
     # -- plumbing -------------------------------------------------------------------------
 
@@ -103,6 +108,14 @@ class SoftPropDataset:
         return self._file
 
     # -- header ---------------------------------------------------------------------------
+
+    def check_header(self) -> None:
+        """Read the normalisation and every camera and view, refusing the values ``validate`` refuses."""
+        _ = self.normalization, self.cameras, self.views
+
+    def _refuse(self, member: str, problem: str | None) -> None:
+        if problem is not None:
+            raise SchemaError(f"{self.path}: {member} {problem}; run softprop-data validate {self.path}")
 
     @functools.cached_property
     @reading
@@ -125,10 +138,11 @@ class SoftPropDataset:
     @functools.cached_property
     @reading
     def normalization(self) -> Normalization:
-        return Normalization(
-            center=self._members.array("/normalization/center", (3,)),
-            scale=float(self._members.array("/normalization/scale", ())),
-        )
+        center = self._members.array("/normalization/center", (3,))
+        scale = float(self._members.array("/normalization/scale", ()))
+        self._refuse("/normalization/center", finite_problem(center))
+        self._refuse("/normalization/scale", positive_problem(scale))
+        return Normalization(center=center, scale=scale)
 
     @functools.cached_property
     @reading
@@ -158,7 +172,17 @@ class SoftPropDataset:
                 distortion=self._members.array(f"{base}/distortion", (None,)),
                 distortion_model=attribute_text(self._members.node(base).attrs.get("distortion_model", "none")),
             )
+            self._check_camera(base, cameras[name].intrinsics, cameras[name].pose, cameras[name].distortion)
         return cameras
+
+    def _check_camera(
+        self, base: str, intrinsics: npt.NDArray[Any], pose: npt.NDArray[Any], distortion: npt.NDArray[Any] | None
+    ) -> None:
+        self._refuse(f"{base}/intrinsics", intrinsics_problem(intrinsics))
+        pose_name = "pose" if base.startswith("/cameras/internal/") else "extrinsics"
+        self._refuse(f"{base}/{pose_name}", rigid_problem(pose))
+        if distortion is not None:
+            self._refuse(f"{base}/distortion", finite_problem(distortion))
 
     @functools.cached_property
     @reading
@@ -185,6 +209,8 @@ class SoftPropDataset:
                     rmse_mm=None if rmse is None else float(rmse),
                 ),
             )
+            self._check_camera(base, views[name].intrinsics, views[name].extrinsics, views[name].distortion)
+            self._refuse(f"{base}/@depth_scale_mm", positive_problem(views[name].depth_scale_mm))
         return views
 
     @functools.cached_property
@@ -340,7 +366,16 @@ class SoftPropDataset:
         if located is None:
             return None
         base, rows = located
-        return np.asarray(self._members.dataset(f"{base}/points")[rows])
+        return self._finite_points(base, index, np.asarray(self._members.dataset(f"{base}/points")[rows]))
+
+    def _finite_points(self, base: str, index: int, points: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        """The ground truth as read, refused (naming the frame) where it holds NaN or infinite coordinates."""
+        if not np.all(np.isfinite(points)):
+            raise SchemaError(
+                f"{self.path}: {base}/points: frame {self.frame_ref(index).uid} holds NaN or infinite ground-truth "
+                f"points; run softprop-data validate {self.path}"
+            )
+        return points
 
     @reading
     def view_cloud(self, view: str, index: int) -> ViewCloud | None:
@@ -352,7 +387,7 @@ class SoftPropDataset:
         group = self._members.group(base)
         local = self._locate(index)[1]
         return ViewCloud(
-            points=np.asarray(self._members.dataset(f"{base}/points")[rows]),
+            points=self._finite_points(base, index, np.asarray(self._members.dataset(f"{base}/points")[rows])),
             colors=np.asarray(self._members.dataset(f"{base}/colors")[rows]) if "colors" in group else None,
             visibility=self._visibility(view, f"{base}/visibility", local) if "visibility" in group else None,
         )

@@ -12,7 +12,7 @@ import numpy as np
 import numpy.typing as npt
 
 from softprop_data.errors import RecordError
-from softprop_data.format.checks import rigid_problem
+from softprop_data.format.checks import focal_problem, rigid_problem
 from softprop_data.format.schema import FormatSchema
 from softprop_data.records.dataset import (
     NAME_PATTERN,
@@ -122,15 +122,21 @@ def _check_source(source: SourceInfo, schema: FormatSchema, where: str) -> None:
         raise RecordError(f"{where}: source sha256 {source.sha256!r} is not 64 lowercase hex digits")
 
 
+def _check_intrinsics(value: Any, place: str) -> None:
+    problem = focal_problem(finite_array(value, (3, 3), "intrinsics", place))
+    if problem is not None:
+        raise RecordError(f"{place}: intrinsics {problem}; give the calibrated pinhole matrix")
+
+
 def _check_cameras(cameras: Sequence[InternalCamera], views: Sequence[ExternalView], where: str) -> None:
     for camera in cameras:
         place = f"{where}: /cameras/internal/{camera.name}"
-        finite_array(camera.intrinsics, (3, 3), "intrinsics", place)
+        _check_intrinsics(camera.intrinsics, place)
         _check_resolution(camera.resolution, "camera", place)
         rigid_matrix(camera.pose, "pose", place)
     for view in views:
         place = f"{where}: /cameras/external/{view.name}"
-        finite_array(view.intrinsics, (3, 3), "intrinsics", place)
+        _check_intrinsics(view.intrinsics, place)
         _check_resolution(view.resolution, "view", place)
         rigid_matrix(view.extrinsics, "extrinsics", place)
         if not (np.isfinite(view.depth_scale_mm) and view.depth_scale_mm > 0):

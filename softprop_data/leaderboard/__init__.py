@@ -1,8 +1,9 @@
 """The leaderboard: a SQLite store of re-scored submissions, ranked boards, and the published pages.
 
 ``submit`` scores predictions again (``softprop_data.scoring.score``) and stores the row;
-``LeaderboardStore`` is the store and ``stored_entries`` reads it whole; ``boards`` ranks;
-``write_board`` renders README.md, index.html and entries/*.json; ``import_entries`` rebuilds a
+``LeaderboardStore`` is the store and ``stored_entries`` (``read_store``) reads it whole, read-only;
+``boards`` ranks; ``write_board`` renders README.md, index.html and entries/*.json into a folder it
+owns only those files of (``published``); ``import_entries`` rebuilds a
 store from those entries; ``export_public`` writes a dataset without its test clouds and the
 hidden labels apart.
 """
@@ -14,7 +15,7 @@ from softprop_data.leaderboard.errors import EntryError, LeaderboardError, Store
 from softprop_data.leaderboard.public import export_public
 from softprop_data.leaderboard.ranking import DEFAULT_METRIC, boards
 from softprop_data.leaderboard.render import write_board
-from softprop_data.leaderboard.store import DEFAULT_STORE, LeaderboardStore, stored_entries
+from softprop_data.leaderboard.store import DEFAULT_STORE, LeaderboardStore, read_store, stored_entries
 from softprop_data.leaderboard.submit import import_entries, submit
 
 __all__ = [
@@ -29,6 +30,7 @@ __all__ = [
     "boards",
     "export_public",
     "import_entries",
+    "read_store",
     "stored_entries",
     "submit",
     "write_board",

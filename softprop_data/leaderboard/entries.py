@@ -1,21 +1,23 @@
 """One leaderboard entry: a scored submission, its provenance and its full ``results.json``.
 
 An entry is published as one reviewable JSON file (``entries/<dataset>--<split>--<method>--<sha>.json``,
-format ``softprop-leaderboard-entry``); ``leaderboard import`` reads those files back.
+format ``softprop-leaderboard-entry``, checked against ``schemas/leaderboard-entry-1.0.json``);
+``leaderboard import`` reads those files back. Published files are strict JSON: a NaN score is ``null``.
 """
 
 from __future__ import annotations
 
-import json
 import re
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from softprop_data.leaderboard.entry_schema import FILE_REMEDY, check_entry_document
 from softprop_data.leaderboard.errors import EntryError
+from softprop_data.textio import dumps_strict, load_json, to_strict_json
 
-__all__ = ["ENTRY_FORMAT", "Entry", "entry_file_name", "read_entry_file"]
+__all__ = ["ENTRY_FORMAT", "Entry", "entry_file_name", "entry_text", "read_entry_file"]
 
 ENTRY_FORMAT = "softprop-leaderboard-entry"
 ENTRY_VERSION = "1.0.0"
@@ -72,8 +74,13 @@ class Entry:
     def to_dict(self) -> dict[str, Any]:
         return {"format": ENTRY_FORMAT, "version": ENTRY_VERSION, **asdict(self), "results": dict(self.results)}
 
+    def checked(self, where: str, remedy: str = FILE_REMEDY) -> Entry:
+        """This entry, once it passes the entry schema (NaN scores become None); ``where`` names it if not."""
+        return Entry.from_dict(self.to_dict(), where, remedy)
+
     @classmethod
-    def from_dict(cls, document: Any, where: str) -> Entry:
+    def from_dict(cls, document: Any, where: str, remedy: str = FILE_REMEDY) -> Entry:
+        """The entry in ``document``, once it passes the entry schema; ``where`` and ``remedy`` go into refusals."""
         if not isinstance(document, dict) or document.get("format") != ENTRY_FORMAT:
             raise EntryError(
                 f"{where}: not a {ENTRY_FORMAT} file; publish entries with softprop-data leaderboard render"
@@ -83,19 +90,13 @@ class Entry:
                 f"{where}: entry format version {document.get('version')!r} is not {ENTRY_VERSION}; "
                 "upgrade softprop-data"
             )
-        bad = [name for name in TEXT_FIELDS if not isinstance(document.get(name), str)]
-        if bad:
-            raise EntryError(f"{where}: fields {bad} are missing or not text; render the entry again")
-        runtime = document.get("runtime_ms_per_frame")
-        if runtime is not None and not isinstance(runtime, (int, float)):
-            raise EntryError(f"{where}: runtime_ms_per_frame {runtime!r} is not a number or null")
-        results = document.get("results")
-        if not isinstance(results, dict) or not isinstance(results.get("hausdorff_mm"), dict):
-            raise EntryError(f"{where}: results is not a scorer's results.json (no hausdorff_mm); render it again")
+        document = to_strict_json(document)
+        check_entry_document(document, where, remedy)
+        runtime = document["runtime_ms_per_frame"]
         return cls(
             **{name: document[name] for name in TEXT_FIELDS},
             runtime_ms_per_frame=None if runtime is None else float(runtime),
-            results=results,
+            results=document["results"],
         )
 
 
@@ -111,12 +112,9 @@ def entry_file_name(entry: Entry) -> str:
 
 def entry_text(entry: Entry) -> str:
     """The canonical JSON of a published entry: sorted keys, so reviews show real changes only."""
-    return json.dumps(entry.to_dict(), indent=2, sort_keys=True) + "\n"
+    return dumps_strict(entry.to_dict(), indent=2, sort_keys=True) + "\n"
 
 
 def read_entry_file(path: Path) -> Entry:
-    try:
-        document = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise EntryError(f"{path}: cannot read a leaderboard entry ({error}); restore it from git") from None
-    return Entry.from_dict(document, str(path))
+    """The entry in ``path``, checked against the entry schema; size-limited, never a FIFO or device."""
+    return Entry.from_dict(load_json(path, what="leaderboard entry", error=EntryError), str(path))

@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from softprop_data._atomic import atomic_destination, refuse_existing
+from softprop_data._atomic import atomic_destination, refuse_existing, refuse_same_file
 from softprop_data.format.public import PUBLIC_OF_ATTRIBUTE, mark_public
 from softprop_data.format.reader import SoftPropDataset, open_dataset
 from softprop_data.format.writer import DatasetWriter
@@ -105,16 +105,16 @@ def export_public(
 ) -> PublicExport:
     """Write ``public_out`` (no clouds in ``part``'s frames) and ``labels_out`` (those clouds).
 
-    Existing outputs are refused (``OutputExistsError``) unless ``overwrite``.
+    Existing outputs are refused (``OutputExistsError``) unless ``overwrite``; an output that is the
+    dataset or the split (by resolved path or inode, links included) is refused even then (``SameFileError``).
     """
     public_path, labels_path = Path(public_out), Path(labels_out)
     for path in (public_path, labels_path):
+        refuse_same_file(path, [Path(dataset_path), Path(split_path)], inside=False)
+    if public_path.resolve() == labels_path.resolve():
+        raise LeaderboardError(f"{public_path}, {labels_path}: give two different paths for the public file and labels")
+    for path in (public_path, labels_path):
         refuse_existing(path, overwrite)
-    if public_path.resolve() == labels_path.resolve() or Path(dataset_path).resolve() in (
-        public_path.resolve(),
-        labels_path.resolve(),
-    ):
-        raise LeaderboardError(f"{public_path}, {labels_path}: give two new paths, apart from the dataset")
     manifest = read_manifest(split_path)
     with open_dataset(dataset_path) as dataset:
         check_manifest(manifest, dataset, str(split_path))

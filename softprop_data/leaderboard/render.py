@@ -4,20 +4,22 @@ The page needs nothing from outside it (no CDN, no image file): inline CSS, a fe
 script for the tabs and the sortable columns, and inline SVG bar charts. Every string a submitter
 chose (method, authors, description, hardware) is escaped, in the page and in the Markdown.
 The output is a function of the entries alone, with no timestamp, so re-rendering an unchanged
-store changes no file. Each file is written under a temporary name and renamed into place.
+store changes no file. Each file is written under a temporary name and renamed into place, and
+``.softprop-render.json`` lists them; a folder holding files render did not write is refused
+(``softprop_data.leaderboard.published``).
 """
 
 from __future__ import annotations
 
 import html
 import os
-import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from softprop_data._atomic import atomic_destination, temporary_sibling
-from softprop_data.leaderboard.entries import Entry, entry_file_name, entry_text
+from softprop_data._atomic import output_error
+from softprop_data.leaderboard.entries import Entry
+from softprop_data.leaderboard.published import ENTRIES, claim_folder, write_entries, write_manifest, write_page
 from softprop_data.leaderboard.ranking import DEFAULT_METRIC, Board, boards, higher_is_better, metric_value
 
 __all__ = ["INTRO", "render_html", "render_markdown", "write_board"]
@@ -336,37 +338,28 @@ def render_html(made: Sequence[Board]) -> str:
     )
 
 
-# -- files ---------------------------------------------------------------------------------
+# -- files ----------------------------------------------------------------------------------
 
 
-def _write_text(path: Path, text: str) -> None:
-    with atomic_destination(path) as temporary:
-        temporary.write_text(text, encoding="utf-8")
+def write_board(
+    entries: Sequence[Entry], output: str | os.PathLike[str], metric: str = DEFAULT_METRIC, *, overwrite: bool = False
+) -> list[Path]:
+    """Write README.md, index.html and entries/*.json into ``output``, listed in its render manifest.
 
-
-def _write_entries(folder: Path, entries: Sequence[Entry]) -> list[Path]:
-    """A fresh entries/ folder, swapped in whole, so no stale or half-written file is ever left."""
-    temporary = temporary_sibling(folder)
-    temporary.mkdir(parents=True)
-    try:
-        for entry in entries:
-            (temporary / entry_file_name(entry)).write_text(entry_text(entry), encoding="utf-8")
-        previous = temporary_sibling(folder)
-        if folder.exists():
-            os.replace(folder, previous)
-        os.replace(temporary, folder)
-        shutil.rmtree(previous, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(temporary, ignore_errors=True)
-        raise
-    return sorted(folder / entry_file_name(entry) for entry in entries)
-
-
-def write_board(entries: Sequence[Entry], output: str | os.PathLike[str], metric: str = DEFAULT_METRIC) -> list[Path]:
-    """Write README.md, index.html and entries/*.json into ``output``; returns the paths written."""
+    A file there that render did not write is refused (``OutputExistsError``) unless ``overwrite``
+    (``softprop_data.leaderboard.published``); other siblings are left alone. Returns the paths
+    written, the manifest aside.
+    """
     folder = Path(output)
-    folder.mkdir(parents=True, exist_ok=True)
+    claim_folder(folder, overwrite)
     made = boards(entries, metric)
-    _write_text(folder / "README.md", render_markdown(made))
-    _write_text(folder / "index.html", render_html(made))
-    return [folder / "README.md", folder / "index.html", *_write_entries(folder / "entries", entries)]
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise output_error(folder, error) from None
+    pages = [folder / "README.md", folder / "index.html"]
+    write_page(pages[0], render_markdown(made))
+    write_page(pages[1], render_html(made))
+    written = [*pages, *write_entries(folder / ENTRIES, entries)]
+    write_manifest(folder, written)
+    return written

@@ -4,12 +4,19 @@ Every write is one ``BEGIN IMMEDIATE`` transaction. Concurrent writers wait on S
 timeout and, past it, retry with backoff until ``retry_for_s`` runs out, so "database is locked"
 never reaches the user; only a store held longer than that is refused, with what to do.
 A store whose schema version is newer than this package knows is refused before anything is read.
+
+``show`` and ``render`` open the store read-only (``read_only=True``): SQLite's ``mode=ro``, or
+``immutable=1`` for a WAL store with no ``-wal`` file (all of it is in the main file, and ``mode=ro``
+would leave ``-wal`` and ``-shm`` files behind) and as the fallback where ``mode=ro`` cannot open
+(a WAL store on read-only media). Reading never creates, fills, migrates or switches a file to WAL,
+so an empty file or a foreign SQLite file is refused byte-identical. A writer checks that a file is
+a store before it switches it to WAL, and removes a store file it created if it then fails.
+Every entry read back is checked against the entry schema (``Entry.from_dict``).
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import random
 import sqlite3
@@ -21,10 +28,19 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, TypeVar
 
-from softprop_data.leaderboard.entries import TEXT_FIELDS, Entry
-from softprop_data.leaderboard.errors import LeaderboardError, StoreBusyError, StoreVersionError
+from softprop_data.leaderboard.entries import ENTRY_FORMAT, ENTRY_VERSION, TEXT_FIELDS, Entry
+from softprop_data.leaderboard.errors import EntryError, LeaderboardError, StoreBusyError, StoreVersionError
+from softprop_data.textio import dumps_strict, parse_json_text
 
-__all__ = ["DEFAULT_STORE", "SCHEMA_VERSION", "AddResult", "LeaderboardStore", "stored_entries"]
+__all__ = [
+    "DEFAULT_STORE",
+    "SCHEMA_VERSION",
+    "AddResult",
+    "LeaderboardStore",
+    "StoredEntries",
+    "read_store",
+    "stored_entries",
+]
 
 DEFAULT_STORE = Path("leaderboard") / "leaderboard.sqlite"
 """Relative to the current directory."""
@@ -66,6 +82,7 @@ _MIGRATIONS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
     ),
 )
 SCHEMA_VERSION = _MIGRATIONS[-1][0]
+_ROW_REMEDY = "rebuild the store from the published entries/ with softprop-data leaderboard import --replace"
 _COLUMNS = (*TEXT_FIELDS, "runtime_ms_per_frame")
 
 
@@ -93,36 +110,114 @@ def _is_busy(error: sqlite3.OperationalError) -> bool:
     return "locked" in text or "busy" in text
 
 
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+_WAL_FORMAT = 2  # header bytes 18 and 19 (write and read format): 1 rollback journal, 2 WAL
+
+
+def _header(path: Path) -> bytes:
+    """The first 100 bytes of the store; an empty file or any other file is not a store."""
+    try:
+        with path.open("rb") as handle:
+            header = handle.read(100)
+    except OSError as error:
+        raise LeaderboardError(f"{path}: cannot read the store ({error.strerror or error}); check the path") from None
+    if not header:
+        raise LeaderboardError(
+            f"{path}: an empty file, not a leaderboard store; give the store that leaderboard submit wrote"
+        )
+    if not header.startswith(_SQLITE_MAGIC):
+        raise LeaderboardError(f"{path}: not a leaderboard store (not an SQLite file); give another --store path")
+    return header
+
+
+def _read_only_uri(path: Path, mode: str) -> str:
+    return f"{path.resolve().as_uri()}?{mode}"
+
+
+def _connect_read_only(path: Path, timeout: float) -> sqlite3.Connection:
+    """A connection that cannot write: ``mode=ro``, else ``immutable=1`` (see the module doc)."""
+    header = _header(path)
+    wal_without_log = header[18] == _WAL_FORMAT and not path.with_name(path.name + "-wal").exists()
+    modes = ["immutable=1"] if wal_without_log else ["mode=ro", "immutable=1"]
+    for mode in modes[:-1]:
+        try:
+            return _probe(_read_only_uri(path, mode), timeout)
+        except sqlite3.OperationalError as error:
+            if "unable to open" not in str(error):
+                raise
+    return _probe(_read_only_uri(path, modes[-1]), timeout)
+
+
+def _probe(uri: str, timeout: float) -> sqlite3.Connection:
+    """A connection to ``uri`` that has read the schema once (SQLite opens lazily)."""
+    connection = sqlite3.connect(uri, uri=True, timeout=timeout, isolation_level=None)
+    try:
+        connection.execute("SELECT name FROM sqlite_master LIMIT 1").fetchall()
+    except BaseException:
+        connection.close()
+        raise
+    return connection
+
+
+def _is_empty(path: Path) -> bool:
+    try:
+        return path.stat().st_size == 0
+    except OSError:
+        return False
+
+
+def _remove_store_files(path: Path) -> None:
+    for suffix in ("", "-wal", "-shm", "-journal"):
+        with contextlib.suppress(OSError):
+            path.with_name(path.name + suffix).unlink()
+
+
 class LeaderboardStore:
-    """An open store. ``LeaderboardStore(path)`` creates or migrates it; ``create=False`` needs it to exist."""
+    """An open store. ``LeaderboardStore(path)`` creates or migrates it; ``create=False`` needs it to exist.
+
+    ``read_only=True`` (for ``show`` and ``render``) needs it to exist and never writes to it.
+    """
 
     def __init__(
         self,
         path: str | os.PathLike[str] = DEFAULT_STORE,
         *,
         create: bool = True,
+        read_only: bool = False,
         busy_timeout_s: float = 5.0,
         retry_for_s: float = 120.0,
     ) -> None:
         self.path = Path(path)
         self.retry_for_s = retry_for_s
+        self.read_only = read_only
         if self.path.is_dir():
             raise LeaderboardError(f"{self.path}: is a folder; give the store's file, e.g. {DEFAULT_STORE}")
-        if not create and not self.path.is_file():
+        if self.path.exists() and not self.path.is_file():
+            raise LeaderboardError(f"{self.path}: not a regular file (a FIFO or device); give the store's file")
+        if (read_only or not create) and not self.path.is_file():
             raise LeaderboardError(
                 f"{self.path}: no leaderboard store here; add entries with softprop-data leaderboard submit "
                 "(or import entries/), or give --store"
             )
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        created = not self.path.exists()
+        self._connection = self._connect(busy_timeout_s)
         try:
-            self._connection = sqlite3.connect(self.path, timeout=busy_timeout_s, isolation_level=None)
-        except sqlite3.Error as error:
-            raise LeaderboardError(f"{self.path}: cannot open the store ({error}); check the path") from error
-        try:
-            self._retrying(self._prepare)
+            self._retrying(self._check_readable if read_only else self._prepare)
         except BaseException:
             self._connection.close()
+            if created and _is_empty(self.path):  # nothing was committed to the file this process made
+                _remove_store_files(self.path)
             raise
+
+    def _connect(self, busy_timeout_s: float) -> sqlite3.Connection:
+        try:
+            if self.read_only:
+                return self._retrying(lambda: _connect_read_only(self.path, busy_timeout_s))
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            return sqlite3.connect(self.path, timeout=busy_timeout_s, isolation_level=None)
+        except (OSError, sqlite3.Error) as error:
+            detail = error.strerror if isinstance(error, OSError) and error.strerror else error
+            raise LeaderboardError(f"{self.path}: cannot open the store ({detail}); check the path") from None
 
     # -- plumbing -------------------------------------------------------------------------
 
@@ -172,25 +267,40 @@ class LeaderboardStore:
 
     # -- schema ---------------------------------------------------------------------------
 
+    def _check_readable(self) -> None:
+        """A read-only store must already be one: its entries table exists and its version is not newer."""
+        if self._version(self._connection) == 0 or "entries" not in self._tables(self._connection):
+            raise LeaderboardError(
+                f"{self.path}: an SQLite file with no leaderboard entries table, not a leaderboard store; "
+                "give the store that leaderboard submit wrote"
+            )
+
     def _prepare(self) -> None:
+        """Create or migrate the schema, then switch to WAL: a foreign file is refused before either.
+
+        The schema comes first so that a new store goes from empty to complete in one commit; a reader
+        never finds a store file without its tables.
+        """
+        if self._version(self._connection) != SCHEMA_VERSION:
+            self._migrate()
         self._connection.execute("PRAGMA journal_mode=WAL")
         self._connection.execute("PRAGMA synchronous=NORMAL")
-        if self._version(self._connection) == SCHEMA_VERSION:
-            return  # up to date: no write lock needed just to read
+
+    def _migrate(self) -> None:
         with self._transaction() as connection:
             version = self._version(connection, create=True)  # again, under the lock: another process may have won
             for number, description, statements in _MIGRATIONS:
-                if number > version:
-                    for statement in statements:
-                        connection.execute(statement)
-                    connection.execute(
-                        "INSERT INTO schema_version VALUES (?, ?, ?, ?)",
-                        (number, description, _now(), _package_version()),
-                    )
+                if number <= version:
+                    continue
+                for statement in statements:
+                    connection.execute(statement)
+                connection.execute(
+                    "INSERT INTO schema_version VALUES (?, ?, ?, ?)", (number, description, _now(), _package_version())
+                )
 
     def _version(self, connection: sqlite3.Connection, *, create: bool = False) -> int:
         """The store's schema version (0 for an empty file); refuses other files and newer stores."""
-        tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        tables = self._tables(connection)
         if "schema_version" not in tables:
             if tables:
                 raise LeaderboardError(
@@ -211,38 +321,44 @@ class LeaderboardStore:
             )
         return version
 
+    @staticmethod
+    def _tables(connection: sqlite3.Connection) -> set[str]:
+        return {row[0] for row in connection.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+
     @property
     def schema_version(self) -> int:
         return int(self._connection.execute("SELECT MAX(version) FROM schema_version").fetchone()[0])
 
     # -- entries --------------------------------------------------------------------------
 
+    def _rows(self, where: str = "", parameters: Sequence[str] = ()) -> list[Sequence[Any]]:
+        query = f"SELECT id, results_json, {', '.join(_COLUMNS)} FROM entries {where} ORDER BY id"
+        return self._retrying(lambda: self._connection.execute(query, parameters).fetchall())
+
     def find(self, identity: tuple[str, str, str]) -> tuple[int, Entry] | None:
         """The stored entry of (submission sha256, dataset fingerprint, split sha256), if any."""
-        rows = self._retrying(
-            lambda: self._connection.execute(
-                f"SELECT id, results_json, {', '.join(_COLUMNS)} FROM entries "
-                "WHERE submission_sha256 = ? AND dataset_fingerprint = ? AND split_sha256 = ?",
-                identity,
-            ).fetchall()
-        )
-        return _entry_from_row(rows[0]) if rows else None
+        rows = self._rows("WHERE submission_sha256 = ? AND dataset_fingerprint = ? AND split_sha256 = ?", identity)
+        return _entry_from_row(rows[0], self.path) if rows else None
 
     def add(self, entry: Entry) -> AddResult:
         """Store ``entry`` in one transaction; a submission already on the board is not added twice."""
         return self.add_many([entry])[0]
 
     def add_many(self, entries: Sequence[Entry], *, replace: bool = False) -> list[AddResult]:
-        """Store ``entries`` in one transaction (after deleting every entry, with ``replace``)."""
+        """Store ``entries`` in one transaction (after deleting every entry, with ``replace``).
+
+        Every entry is checked against the entry schema first; one that fails is refused and none is stored.
+        """
+        checked = [entry.checked(f"{self.path}: the new entry {entry.method!r}") for entry in entries]
 
         def insert() -> list[int | None]:
             with self._transaction() as connection:
                 if replace:
                     connection.execute("DELETE FROM entries")
-                return [_insert(connection, entry) for entry in entries]
+                return [_insert(connection, entry) for entry in checked]
 
         results = []
-        for entry, new_id in zip(entries, self._retrying(insert), strict=True):
+        for entry, new_id in zip(checked, self._retrying(insert), strict=True):
             if new_id is not None:
                 results.append(AddResult(entry, new_id, duplicate=False))
                 continue
@@ -253,19 +369,38 @@ class LeaderboardStore:
         return results
 
     def entries(self) -> list[tuple[int, Entry]]:
-        """Every entry with its row id, oldest first."""
-        rows = self._retrying(
-            lambda: self._connection.execute(
-                f"SELECT id, results_json, {', '.join(_COLUMNS)} FROM entries ORDER BY id"
-            ).fetchall()
-        )
-        return [_entry_from_row(row) for row in rows]
+        """Every entry with its row id, oldest first; a row that breaks the entry schema is refused (EntryError)."""
+        return [_entry_from_row(row, self.path) for row in self._rows()]
+
+    def checked_entries(self) -> StoredEntries:
+        """Every entry that passes the entry schema, and one line for each row that does not."""
+        entries, invalid = [], []
+        for row in self._rows():
+            try:
+                entries.append(_entry_from_row(row, self.path)[1])
+            except EntryError as error:
+                invalid.append(str(error))
+        return StoredEntries(entries, invalid)
+
+
+@dataclass(frozen=True)
+class StoredEntries:
+    """A store's valid entries, oldest first, and a one-line reason for each row left out."""
+
+    entries: list[Entry]
+    invalid: list[str]
 
 
 def stored_entries(path: str | os.PathLike[str] = DEFAULT_STORE) -> list[Entry]:
-    """Every entry of the store at ``path``, oldest first; the store must exist."""
-    with LeaderboardStore(path, create=False) as store:
+    """Every entry of the store at ``path``, oldest first, read read-only; a row that breaks the schema is refused."""
+    with LeaderboardStore(path, read_only=True) as store:
         return [entry for _, entry in store.entries()]
+
+
+def read_store(path: str | os.PathLike[str] = DEFAULT_STORE) -> StoredEntries:
+    """The valid entries of the store at ``path`` and the rows left out, read read-only (for ``show``)."""
+    with LeaderboardStore(path, read_only=True) as store:
+        return store.checked_entries()
 
 
 def _values(entry: Entry) -> Sequence[Any]:
@@ -278,12 +413,18 @@ def _insert(connection: sqlite3.Connection, entry: Entry) -> int | None:
         f"INSERT INTO entries ({', '.join(_COLUMNS)}, results_json, per_session_json) "
         f"VALUES ({', '.join('?' * (len(_COLUMNS) + 2))}) "
         "ON CONFLICT (submission_sha256, dataset_fingerprint, split_sha256) DO NOTHING",
-        (*_values(entry), json.dumps(entry.results, sort_keys=True), json.dumps(entry.per_session)),
+        (*_values(entry), dumps_strict(entry.results, sort_keys=True), dumps_strict(entry.per_session)),
     )
     return cursor.lastrowid if cursor.rowcount == 1 else None
 
 
-def _entry_from_row(row: Sequence[Any]) -> tuple[int, Entry]:
+def _entry_from_row(row: Sequence[Any], store: Path) -> tuple[int, Entry]:
+    """The row as an entry, checked against the entry schema; ``EntryError`` names the store, row and method."""
     entry_id, results_json, *values = row
     fields = dict(zip(_COLUMNS, values, strict=True))
-    return int(entry_id), Entry(**fields, results=json.loads(results_json))
+    where = f"{store}: entry {entry_id} ({str(fields.get('method'))[:40]!r})"
+    if not isinstance(results_json, str):
+        raise EntryError(f"{where}: results_json is not text; {_ROW_REMEDY}")
+    results = parse_json_text(results_json, source=where, what="results_json", error=EntryError)
+    document = {"format": ENTRY_FORMAT, "version": ENTRY_VERSION, **fields, "results": results}
+    return int(entry_id), Entry.from_dict(document, where, _ROW_REMEDY)

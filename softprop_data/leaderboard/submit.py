@@ -14,10 +14,14 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from softprop_data.leaderboard.entries import Entry, read_entry_file
 from softprop_data.leaderboard.errors import EntryError, LeaderboardError
 from softprop_data.leaderboard.store import DEFAULT_STORE, AddResult, LeaderboardStore
+
+if TYPE_CHECKING:
+    from softprop_data.scoring.results import ScoreResults
 
 __all__ = ["ImportSummary", "import_entries", "submit"]
 
@@ -42,6 +46,59 @@ def _identity(dataset: PathLike, labels: PathLike | None) -> tuple[str, str]:
 
     with open_scored_dataset(dataset, labels) as opened:
         return opened.name, opened.fingerprint
+
+
+def _check_training_split(submission: Path, split: Path, split_sha: str) -> None:
+    """A model trained on another split may have learnt this board's test frames: refuse its predictions."""
+    from softprop_data.scoring.submission import open_submission
+
+    with open_submission(submission) as opened:
+        trained_on = opened.training_split_sha256
+    if trained_on is not None and trained_on != split_sha:
+        raise LeaderboardError(
+            f"{submission}: the model was trained on the split {trained_on[:12]}…, not this board's split "
+            f"{split} ({split_sha[:12]}…), so it may have seen the test frames; train on {split} and predict again"
+        )
+
+
+def _find(store: PathLike, identity: tuple[str, str, str]) -> AddResult | None:
+    """The entry already on the board for this submission, dataset and split; a missing store has none."""
+    path = Path(store)
+    if not path.exists() or (path.is_file() and path.stat().st_size == 0):  # none yet, or another submit makes it
+        return None
+    with LeaderboardStore(store, read_only=True) as board:
+        found = board.find(identity)
+    return None if found is None else AddResult(found[1], found[0], duplicate=True)
+
+
+def _entry(
+    scores: ScoreResults,
+    split_name: str,
+    part: str,
+    method: str,
+    authors: str,
+    description: str,
+    dataset_name: str,
+    submitted: str,
+) -> Entry:
+    return Entry(
+        method=method.strip(),
+        authors=authors.strip(),
+        description=description.strip(),
+        submission_sha256=scores.submission_sha256,
+        dataset_name=dataset_name,
+        dataset_fingerprint=scores.dataset_fingerprint,
+        split_name=split_name,
+        split_sha256=scores.split_sha256,
+        part=part,
+        metric_version=scores.metric_version,
+        package_version=scores.package_version,
+        hardware=scores.hardware or "",
+        submitted_utc=submitted,
+        scored_utc=_now(),
+        runtime_ms_per_frame=scores.runtime_ms_per_frame,
+        results=scores.to_dict(),
+    )
 
 
 def submit(
@@ -69,12 +126,12 @@ def submit(
     if not submission_path.is_file():
         raise LeaderboardError(f"{submission_path}: no such submission file")
     manifest = read_manifest(split)
+    split_sha = manifest_sha256(split)
+    _check_training_split(submission_path, Path(split), split_sha)
     dataset_name, fingerprint = _identity(dataset, labels)
-    identity = (_sha256(submission_path), fingerprint, manifest_sha256(split))
-    with LeaderboardStore(store) as board:
-        found = board.find(identity)
-        if found is not None:
-            return AddResult(found[1], found[0], duplicate=True)
+    found = _find(store, (_sha256(submission_path), fingerprint, split_sha))
+    if found is not None:
+        return found
     with tempfile.TemporaryDirectory(prefix="softprop-leaderboard-") as scratch:
         scored = score_submission(
             dataset,
@@ -86,26 +143,9 @@ def submit(
             progress=progress,
             labels=labels,
         )
-    scores = scored.scores
-    entry = Entry(
-        method=method.strip(),
-        authors=authors.strip(),
-        description=description.strip(),
-        submission_sha256=scores.submission_sha256,
-        dataset_name=dataset_name,
-        dataset_fingerprint=scores.dataset_fingerprint,
-        split_name=manifest.name,
-        split_sha256=scores.split_sha256,
-        part=part,
-        metric_version=scores.metric_version,
-        package_version=scores.package_version,
-        hardware=scores.hardware or "",
-        submitted_utc=submitted,
-        scored_utc=_now(),
-        runtime_ms_per_frame=scores.runtime_ms_per_frame,
-        results=scores.to_dict(),
-    )
-    with LeaderboardStore(store) as board:
+    entry = _entry(scored.scores, manifest.name, part, method, authors, description, dataset_name, submitted)
+    entry = entry.checked(f"{submission}: its entry", "shorten the --method, --authors, --description or hardware text")
+    with LeaderboardStore(store) as board:  # made only now: a submission refused above leaves no store behind
         return board.add(entry)
 
 

@@ -1,8 +1,12 @@
 """Run folders: the network's config as JSON, its weights as a plain state dict.
 
 A run folder holds ``run.json`` (model and training config, the dataset's fingerprint and
-normalisation, the split's sha256, and the per-epoch history), ``last.pt`` (model, optimiser
-and epoch, to resume) and ``best.pt`` (the model with the lowest validation loss).
+normalisation, the split's sha256, the part trained on, and the per-epoch history),
+``training_frames.json`` (the uids of the frames trained on, which run.json names, so that
+``predict`` refuses to score them), ``last.pt`` (model, optimiser and epoch, to resume) and
+``best.pt`` (the model with the lowest validation loss). ``run.json`` is read through
+``softprop_data.textio`` (size-limited, regular files only) and every field is held to its range
+(``run_checks``) before anything is built from it.
 Checkpoints are read with ``torch.load(weights_only=True)``: only tensors and plain
 containers load, never arbitrary objects, so a checkpoint from elsewhere cannot run code.
 """
@@ -11,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 from typing import Any, NamedTuple, TypedDict, cast
 
@@ -19,25 +24,36 @@ import torch
 from softprop_data._atomic import atomic_destination
 from softprop_data.models.errors import CheckpointError
 from softprop_data.models.network import ModelConfig, ShapeNetwork
+from softprop_data.models.run_checks import check_run
+from softprop_data.textio import dumps_strict, load_json, parse_json_text, read_text
 
 __all__ = [
     "RUN_FILE",
+    "TRAINING_FRAMES_FILE",
     "BestEpoch",
     "EpochRecord",
     "LoadedRun",
     "ParameterCounts",
     "RunDescription",
     "RunNormalization",
+    "TrainingRecord",
     "load_checkpoint",
     "load_network",
     "read_run",
+    "read_training_frames",
     "save_checkpoint",
     "write_run",
+    "write_training_frames",
 ]
 
 RUN_FILE = "run.json"
 RUN_SCHEMA = "softprop-run"
 RUN_VERSION = "1.0.0"
+RUN_LIMIT_BYTES = 64 * 1024 * 1024  # far beyond the history of a million epochs
+TRAINING_FRAMES_FILE = "training_frames.json"
+TRAINING_FRAMES_SCHEMA = "softprop-training-frames"
+TRAINING_FRAMES_LIMIT_BYTES = 512 * 1024 * 1024  # some ten million frame uids
+_FRAME_UID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}/[0-9]{6,12}")
 
 
 class EpochRecord(TypedDict):
@@ -71,6 +87,15 @@ class RunNormalization(TypedDict):
     scale: float
 
 
+class TrainingRecord(TypedDict):
+    """What a run learnt from: the split's part it trained on, its val part, and the file of their uids."""
+
+    part: str
+    val_part: str | None  # used for validation only: predicting it is allowed
+    frames: int
+    frame_uids_file: str  # beside run.json
+
+
 class _RunKeys(TypedDict):
     model: dict[str, Any]  # ModelConfig.to_dict()
     train: dict[str, Any]  # TrainConfig.to_dict()
@@ -91,28 +116,55 @@ class RunDescription(_RunKeys, total=False):
     schema_version: str
     knn_stored_floats: int  # what the KNN baseline would store for the same train part
     method: str  # a name for submissions other than the model's
+    training: TrainingRecord  # absent in runs written before it was recorded
 
 
 def write_run(folder: Path, run: RunDescription) -> None:
     """Write ``run`` (whatever its own schema keys say) as the current run schema."""
     body = {key: value for key, value in run.items() if key not in ("schema", "schema_version")}
     with atomic_destination(folder / RUN_FILE) as temporary:
-        temporary.write_text(json.dumps({"schema": RUN_SCHEMA, "schema_version": RUN_VERSION, **body}, indent=2))
+        temporary.write_text(dumps_strict({"schema": RUN_SCHEMA, "schema_version": RUN_VERSION, **body}, indent=2))
 
 
 def read_run(folder: str | os.PathLike[str]) -> RunDescription:
+    """The run description of ``folder``, every field in its range (``run_checks``), or one ``CheckpointError``."""
     path = Path(folder) / RUN_FILE
-    try:
-        run = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise CheckpointError(f"{path}: no such file; pass a folder written by `softprop-data train`") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise CheckpointError(f"{path}: not a readable run description ({error}); retrain or restore it") from None
+    if not path.exists():
+        raise CheckpointError(f"{path}: no such file; pass a folder written by `softprop-data train`")
+    run = load_json(path, what="run description", limit=RUN_LIMIT_BYTES, error=CheckpointError)
     if not isinstance(run, dict) or run.get("schema") != RUN_SCHEMA:
         raise CheckpointError(f"{path}: not a softprop-data run (schema is not {RUN_SCHEMA!r})")
     if str(run.get("schema_version", "")).split(".")[0] != RUN_VERSION.split(".")[0]:
         raise CheckpointError(f"{path}: run version {run.get('schema_version')} is not {RUN_VERSION}; upgrade")
+    check_run(run, str(path))
     return cast(RunDescription, run)
+
+
+def write_training_frames(folder: Path, split_sha256: str, part: str, frame_uids: list[str]) -> str:
+    """Write the uids trained on beside run.json; returns the file's name, which run.json records."""
+    document = {"schema": TRAINING_FRAMES_SCHEMA, "split_sha256": split_sha256, "part": part, "frame_uids": frame_uids}
+    with atomic_destination(folder / TRAINING_FRAMES_FILE) as temporary:
+        temporary.write_text(json.dumps(document) + "\n", encoding="utf-8")
+    return TRAINING_FRAMES_FILE
+
+
+def read_training_frames(folder: Path, record: TrainingRecord) -> list[str]:
+    """The uids a run trained on, from the file its run.json names."""
+    path = folder / record["frame_uids_file"]
+    text = read_text(path, what="list of training frames", limit=TRAINING_FRAMES_LIMIT_BYTES, error=CheckpointError)
+    document = parse_json_text(text, source=str(path), what="list of training frames", error=CheckpointError)
+    uids = document.get("frame_uids") if isinstance(document, dict) else None
+    if (
+        not isinstance(document, dict)
+        or document.get("schema") != TRAINING_FRAMES_SCHEMA
+        or not isinstance(uids, list)
+        or not all(isinstance(uid, str) and _FRAME_UID.fullmatch(uid) for uid in uids)
+    ):
+        raise CheckpointError(
+            f"{path}: not the list of training frames softprop-data train writes (schema {TRAINING_FRAMES_SCHEMA!r}, "
+            "frame_uids); restore the run folder or retrain"
+        )
+    return uids
 
 
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:

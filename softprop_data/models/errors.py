@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from softprop_data.errors import SoftPropError
+from softprop_data.errors import SoftPropError, UsageError
 
-__all__ = ["CheckpointError", "ModelError"]
+__all__ = ["CheckpointError", "ModelError", "OptionError"]
 
 
 class ModelError(SoftPropError):
@@ -13,3 +13,7 @@ class ModelError(SoftPropError):
 
 class CheckpointError(ModelError):
     """A checkpoint or run folder is missing, corrupt, foreign or unsafe."""
+
+
+class OptionError(ModelError, UsageError):
+    """A training or prediction option outside its documented range (bad usage: the CLI exits 2)."""

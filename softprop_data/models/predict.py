@@ -5,6 +5,12 @@ the input-independent term W1 l(g) + b1 cached. Clouds go back to mm in the body
 training file's normalisation and are written in the submission format, with the measured
 model time per frame (batch 1 timing excluded: this is the time at the batch size used, divided
 by the frames) and the hardware.
+
+A run never scores the frames it trained on: ``predict`` refuses a part that holds any of the
+uids in the run's ``training_frames.json`` (when the split is of the same dataset), so a random
+split made after a session-split run cannot leak. The val part of the training split is allowed.
+The submission records the training split's sha256 (``training_split_sha256``), which
+``leaderboard submit`` compares with the board's split.
 """
 
 from __future__ import annotations
@@ -20,17 +26,27 @@ from typing import Any
 import numpy as np
 import torch
 
-from softprop_data._atomic import refuse_existing
-from softprop_data.models.checkpoint import RunDescription, load_network
+from softprop_data._atomic import refuse_existing, refuse_same_file
+from softprop_data.models.checkpoint import (
+    RUN_FILE,
+    TRAINING_FRAMES_FILE,
+    RunDescription,
+    load_network,
+    read_run,
+    read_training_frames,
+)
 from softprop_data.models.data import FrameDataset, make_loader
 from softprop_data.models.decoders import ImprovedFoldingDecoder
-from softprop_data.models.errors import ModelError
+from softprop_data.models.errors import ModelError, OptionError
 from softprop_data.models.network import ShapeNetwork
+from softprop_data.models.run_checks import range_problem
 from softprop_data.models.train import pick_device, prototype_points
 from softprop_data.scoring.submission import SubmissionInfo, SubmissionWriter
-from softprop_data.splits import manifest_sha256
+from softprop_data.splits import manifest_sha256, read_manifest
 
-__all__ = ["PredictionSummary", "hardware_name", "predict", "prepare_network"]
+__all__ = ["PredictionSummary", "hardware_name", "predict", "prepare_network", "refuse_trained_frames"]
+
+_SHOWN_UIDS = 3
 
 
 @dataclass(frozen=True)
@@ -94,10 +110,15 @@ def predict(
 
     An existing ``output`` is refused unless ``overwrite``.
     """
-    refuse_existing(Path(output), overwrite)
-    if points < 1:
-        raise ModelError(f"--points must be positive, not {points}")
-    run_dir = Path(run_dir)
+    run_dir, output = Path(run_dir), Path(output)
+    inputs = [run_dir / name for name in (RUN_FILE, TRAINING_FRAMES_FILE, f"{which}.pt")]
+    refuse_same_file(output, [run_dir, *inputs, Path(dataset_path), Path(split_path)])
+    refuse_existing(output, overwrite)
+    for option, value in (("points", points), ("batch_size", batch_size)):
+        problem = range_problem(value, option)
+        if problem is not None:
+            raise OptionError(f"--{option.replace('_', '-')} {problem}; see docs/models.md for the ranges")
+    refuse_trained_frames(run_dir, read_run(run_dir), split_path, part)
     torch_device = pick_device(device)
     network, prototype, run = prepare_network(run_dir, points, torch_device, which)
     data = FrameDataset.from_split(
@@ -112,9 +133,10 @@ def predict(
         split_sha256=manifest_sha256(split_path),
         description=f"softprop-data reference model {network.config.model} ({run_dir.name}, {which} checkpoint)",
         hardware=hardware_name(torch_device),
+        training_split_sha256=run["split_sha256"],
     )
     views = list(network.config.views)
-    writer = SubmissionWriter(Path(output), info, views)  # holds the clouds; writes only at close
+    writer = SubmissionWriter(output, info, views)  # holds the clouds; writes only at close
     try:
         model_seconds = _predict_all(
             network, prototype, data, writer, (center, scale), batch_size, torch_device, progress
@@ -125,6 +147,36 @@ def predict(
     writer.info = SubmissionInfo(**{**info.__dict__, "runtime_ms_per_frame": runtime_ms})
     writer.close()
     return PredictionSummary(str(output), info.method, len(data), points, runtime_ms, info.hardware)
+
+
+def _trained_uids(run_dir: Path, run: RunDescription, split_path: Path, same_split: bool) -> set[str]:
+    """The uids the run trained on: its record beside run.json, else (older runs) its split's train part."""
+    if "training" in run:
+        return set(read_training_frames(run_dir, run["training"]))
+    if same_split:
+        return set(read_manifest(split_path).part("train").frame_uids)
+    raise ModelError(
+        f"{run_dir / RUN_FILE}: records no training frames (an older run), so predicting another split than "
+        f"{run['split']} could score frames it trained on; predict with that split, or retrain"
+    )
+
+
+def refuse_trained_frames(run_dir: Path, run: RunDescription, split_path: str | os.PathLike[str], part: str) -> None:
+    """Refuse ``part`` of the split when it holds frames the run trained on (the val part of its own split is fine)."""
+    split_path = Path(split_path)
+    manifest = read_manifest(split_path)
+    if manifest.dataset_fingerprint != run["dataset_fingerprint"]:
+        return  # another dataset: its uids name other frames
+    wanted = manifest.part(part).frame_uids
+    same_split = manifest_sha256(split_path) == run["split_sha256"]
+    trained = _trained_uids(run_dir, run, split_path, same_split)
+    overlap = [uid for uid in wanted if uid in trained]
+    if overlap:
+        shown = ", ".join(overlap[:_SHOWN_UIDS]) + (", ..." if len(overlap) > _SHOWN_UIDS else "")
+        raise ModelError(
+            f"{split_path}: part {part} holds {len(overlap)} frame(s) that run {run_dir} trained on ({shown}); "
+            f"scoring them would leak, so predict the test or val part of {run['split']}, or train on this split"
+        )
 
 
 def _predict_all(

@@ -19,30 +19,39 @@ from typing import Any
 import numpy as np
 import torch
 
+from softprop_data._atomic import refuse_same_file
 from softprop_data.baselines.knn import knn_stored_floats
 from softprop_data.format.reader import open_dataset
 from softprop_data.models.checkpoint import (
     RUN_FILE,
+    TRAINING_FRAMES_FILE,
     BestEpoch,
     EpochRecord,
     ParameterCounts,
     RunDescription,
     RunNormalization,
+    TrainingRecord,
     load_checkpoint,
     read_run,
     save_checkpoint,
     write_run,
+    write_training_frames,
 )
 from softprop_data.models.data import FrameDataset, make_loader
 from softprop_data.models.decoders import DECODERS
 from softprop_data.models.encoder import RESNET_FEATURES
-from softprop_data.models.errors import ModelError
+from softprop_data.models.errors import ModelError, OptionError
 from softprop_data.models.loss import multiview_chamfer
 from softprop_data.models.network import ModelConfig, ShapeNetwork, count_parameters
 from softprop_data.models.prototypes import PROTOTYPES, make_prototype
+from softprop_data.models.run_checks import range_problem
 from softprop_data.splits import manifest_sha256, read_manifest
 
-__all__ = ["TrainConfig", "pick_device", "prototype_points", "train"]
+__all__ = ["RUN_OUTPUTS", "TrainConfig", "pick_device", "prototype_points", "train"]
+
+RUN_OUTPUTS = (RUN_FILE, TRAINING_FRAMES_FILE, "last.pt", "best.pt")
+"""What ``train`` writes into its run folder."""
+_FLAGS = {"image_size": "--image-res", "learning_rate": "--lr", "budget_minutes": "--budget"}
 
 
 @dataclass(frozen=True)
@@ -66,12 +75,23 @@ class TrainConfig:
             object.__setattr__(self, "project", self.latent != RESNET_FEATURES)
 
     def check(self) -> None:
+        """The options held to the ranges of run.json (``run_checks.RANGES``), so every run written reads back."""
         if self.model not in DECODERS:
-            raise ModelError(f"unknown model {self.model!r}; use one of {', '.join(DECODERS)}")
+            raise OptionError(f"unknown model {self.model!r}; use one of {', '.join(DECODERS)}")
         if self.prototype not in PROTOTYPES:
-            raise ModelError(f"unknown prototype {self.prototype!r}; use one of {', '.join(PROTOTYPES)}")
-        if min(self.epochs, self.batch_size, self.latent, self.points) < 1 or min(self.image_size) < 16:
-            raise ModelError("epochs, batch size, latent and points must be positive, and images at least 16x16")
+            raise OptionError(f"unknown prototype {self.prototype!r}; use one of {', '.join(PROTOTYPES)}")
+        values: list[tuple[str, str, Any]] = [
+            (name, name, getattr(self, name))
+            for name in ("epochs", "batch_size", "latent", "points", "workers", "seed", "learning_rate")
+        ]
+        values += [("image_size", "image_side", side) for side in self.image_size]
+        if self.budget_minutes is not None:
+            values.append(("budget_minutes", "budget_minutes", self.budget_minutes))
+        for option, bounds, value in values:
+            problem = range_problem(value, bounds)
+            if problem is not None:
+                flag = _FLAGS.get(option, f"--{option.replace('_', '-')}")
+                raise OptionError(f"training option {flag} {problem}; see docs/models.md for the ranges")
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "image_size": list(self.image_size)}
@@ -222,6 +242,9 @@ def train(
     """Train ``config.model`` on the split's train part into ``run_dir``; returns the run description."""
     config.check()
     dataset_path, split_path, run_dir = Path(dataset_path), Path(split_path), Path(run_dir)
+    refuse_same_file(run_dir, [dataset_path, split_path], inside=False)
+    for name in RUN_OUTPUTS:
+        refuse_same_file(run_dir / name, [dataset_path, split_path])
     if not resume and (run_dir / RUN_FILE).exists():
         raise ModelError(f"{run_dir}: already holds a run; pass --resume to continue it, or choose a new folder")
     torch.manual_seed(config.seed)
@@ -244,11 +267,23 @@ def train(
     if "knn_stored_floats" not in run:
         run["knn_stored_floats"] = _knn_stored_floats(dataset_path, train_set)
     run_dir.mkdir(parents=True, exist_ok=True)
+    if "training" not in run or not (run_dir / run["training"]["frame_uids_file"]).is_file():
+        run["training"] = _training_record(run_dir, run["split_sha256"], train_set, val_set)
     deadline = None if config.budget_minutes is None else time.monotonic() + 60.0 * config.budget_minutes
     training = _Training(network, optimizer, prototype, device, config, train_set, deadline, progress)
     training.run_epochs(run, run_dir, val_set, first=int(state.get("epoch", 0)) + 1, body=body)
     train_set.close()
     return run
+
+
+def _training_record(
+    run_dir: Path, split_sha256: str, train_set: FrameDataset, val_set: FrameDataset | None
+) -> TrainingRecord:
+    """Write the uids trained on beside run.json, so that ``predict`` can refuse any part that holds them."""
+    name = write_training_frames(run_dir, split_sha256, "train", train_set.frame_uids)
+    return TrainingRecord(
+        part="train", val_part=None if val_set is None else "val", frames=len(train_set), frame_uids_file=name
+    )
 
 
 def _knn_stored_floats(dataset_path: Path, train_set: FrameDataset) -> int:

@@ -74,13 +74,14 @@ class DepthMessage:
 
 @dataclass(frozen=True)
 class CloudMessage:
-    """A point cloud in the frame ``frame_id``, mm."""
+    """A point cloud in the frame ``frame_id``, mm; ``non_finite``: the points its reader dropped for a NaN or inf."""
 
     stream: str
     time_ns: int
     frame_id: str
     points: npt.NDArray[np.float32]
     colors: npt.NDArray[np.uint8] | None = None
+    non_finite: int = 0
 
 
 @dataclass(frozen=True)

@@ -106,6 +106,9 @@ class Labels:
         missing = [name for name in _HEADER_FIELDS if name not in file.attrs]
         if missing:
             raise LabelsError(f"{where}: root attributes {missing} are missing; export the labels again")
+        wrong = [name for name in _HEADER_FIELDS if not isinstance(file.attrs[name], str | bytes)]
+        if wrong:
+            raise LabelsError(f"{where}: root attribute /@{wrong[0]} is not a string; export the labels again")
         self.header = LabelsHeader(**{name: attribute_text(file.attrs[name]) for name in _HEADER_FIELDS})
         uids = file.get("frame_uid")
         if not isinstance(uids, h5py.Dataset) or h5py.check_string_dtype(uids.dtype) is None:
@@ -145,8 +148,14 @@ class Labels:
         if not bool(group["present"][row]):
             return None
         rows = slice(int(self._offsets[view][row]), int(self._offsets[view][row + 1]))
+        points = np.asarray(group["points"][rows])
+        if not np.all(np.isfinite(points)):
+            raise LabelsError(
+                f"{self.path}: /views/{view}/points: frame {uid} holds NaN or infinite ground-truth points; "
+                "export the labels again"
+            )
         return ViewCloud(
-            points=np.asarray(group["points"][rows]),
+            points=points,
             colors=np.asarray(group["colors"][rows]) if "colors" in group else None,
             visibility=np.asarray(group["visibility"][row]) if "visibility" in group else None,
         )

@@ -1,30 +1,40 @@
 """The output folder of ``score``: ``results.json``, ``per_frame.csv`` and two plots, all or nothing.
 
 The folder is written under a temporary name and renamed at the end, so a refused or failed
-run leaves nothing behind.
+run leaves nothing behind. Of concurrent runs into one new folder, the first to finish wins and
+the others are refused with one line (``OutputError``), leaving no partial folder.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
-import json
-import os
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
-from softprop_data._atomic import temporary_sibling
+from softprop_data._atomic import refuse_same_file, replace_into, temporary_sibling
+from softprop_data.errors import OutputExistsError
 from softprop_data.scoring.errors import SubmissionError
 from softprop_data.scoring.results import ScoreResults
 from softprop_data.scoring.rows import FrameRow
+from softprop_data.textio import dumps_strict
 
-__all__ = ["refuse_used_output", "write_output"]
+__all__ = ["check_output", "refuse_used_output", "write_output"]
 
 
 def refuse_used_output(destination: Path) -> None:
+    if destination.exists() and not destination.is_dir():
+        raise OutputExistsError(f"{destination} is a file; give a new or empty folder for the results")
     if destination.exists() and any(destination.iterdir()):
         raise SubmissionError(f"{destination}: exists and is not empty; choose a new output folder")
+
+
+def check_output(destination: Path, inputs: Sequence[Path | None]) -> None:
+    """Refuse, before any scoring, an output folder that is an input, is in use or cannot be written."""
+    refuse_same_file(destination, inputs)
+    refuse_used_output(destination)
+    temporary_sibling(destination)  # refuses a folder that is a file or read-only
 
 
 def write_output(destination: Path, results: ScoreResults, rows: Sequence[FrameRow]) -> ScoreResults:
@@ -34,7 +44,7 @@ def write_output(destination: Path, results: ScoreResults, rows: Sequence[FrameR
     try:
         temporary.mkdir(parents=True)
         results = dataclasses.replace(results, plots=tuple(_plots(rows, temporary)))
-        text = json.dumps(results.to_dict(), indent=2, sort_keys=True) + "\n"
+        text = dumps_strict(results.to_dict(), indent=2, sort_keys=True) + "\n"
         (temporary / "results.json").write_text(text, encoding="utf-8")
         columns = [row.columns() for row in rows]
         names = list(dict.fromkeys(key for row in columns for key in row))
@@ -42,9 +52,7 @@ def write_output(destination: Path, results: ScoreResults, rows: Sequence[FrameR
             writer = csv.DictWriter(handle, fieldnames=names, lineterminator="\n")
             writer.writeheader()
             writer.writerows(columns)
-        if destination.exists():
-            destination.rmdir()
-        os.replace(temporary, destination)
+        replace_into(temporary, destination)  # onto an empty folder too; a non-empty one is refused
     except BaseException:
         shutil.rmtree(temporary, ignore_errors=True)
         raise

@@ -7,6 +7,7 @@ plain metrics, the legacy number, and the same metrics on the visible points whe
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
@@ -17,7 +18,6 @@ import numpy.typing as npt
 from softprop_data.capture.transforms import invert_rigid
 from softprop_data.format.reader import SoftPropDataset
 from softprop_data.metrics import legacy_deepsoro, occluded_filter, score_frames_parallel
-from softprop_data.metrics.distances import limit_openmp_this_thread
 from softprop_data.records.dataset import FloatArray
 from softprop_data.scoring.submission import ALL_VIEWS, SubmissionReader
 
@@ -67,16 +67,23 @@ class FrameRow:
         return row
 
 
-def limit_openmp() -> None:
-    """One OpenMP thread per scoring thread, unless ``OMP_NUM_THREADS`` was set: whole frames go to each
-    thread, so pykdtree's own team would only oversubscribe the cores.
+@contextlib.contextmanager
+def limit_openmp() -> Iterator[None]:
+    """One OpenMP thread per scoring thread while scoring runs, unless ``OMP_NUM_THREADS`` was set.
 
-    The variable reaches the Dask worker processes started afterwards; pykdtree in this process
-    read it when it loaded, so the calling thread is capped directly.
+    Whole frames go to each thread, so pykdtree's own team would only oversubscribe the cores. The
+    variable reaches the Dask worker processes started meanwhile (local threads are capped one by one
+    as they start); it is removed again afterwards, so that torch, imported later in the same process
+    (the demo trains after scoring), still gets every core. Usable as a decorator.
     """
-    if "OMP_NUM_THREADS" not in os.environ:
-        os.environ["OMP_NUM_THREADS"] = "1"
-        limit_openmp_this_thread()
+    if "OMP_NUM_THREADS" in os.environ:
+        yield
+        return
+    os.environ["OMP_NUM_THREADS"] = "1"
+    try:
+        yield
+    finally:
+        os.environ.pop("OMP_NUM_THREADS", None)
 
 
 def frame_jobs(dataset: SoftPropDataset, submission: SubmissionReader, order: Sequence[str]) -> Iterator[ScoreJob]:

@@ -21,7 +21,7 @@ from softprop_data.metrics import DEFAULT_TAUS_MM, METRIC_VERSION, relative_erro
 from softprop_data.scheduler import Scheduler, parse_scheduler
 from softprop_data.scoring.errors import SubmissionError
 from softprop_data.scoring.labels import open_scored_dataset
-from softprop_data.scoring.output import write_output
+from softprop_data.scoring.output import check_output, write_output
 from softprop_data.scoring.results import ScoreConfig, ScoreResults, summarise_rows
 from softprop_data.scoring.rows import FrameRow, frame_jobs, frame_rows, limit_openmp
 from softprop_data.scoring.submission import ALL_VIEWS, SubmissionReader, open_submission
@@ -97,6 +97,7 @@ def _check_contents(submission: SubmissionReader, dataset: SoftPropDataset, expe
         _check_units(submission, view, dataset.body.size_mm, where)
 
 
+@limit_openmp()
 def score_submission(
     dataset_path: str | os.PathLike[str],
     split_path: str | os.PathLike[str],
@@ -117,9 +118,11 @@ def score_submission(
     (``local``, ``dask`` or ``dask://HOST:PORT``) says where the frames are scored; the results are the same.
     Scoring threads take whole frames, so OpenMP is limited to one thread each (``limit_openmp``).
     """
-    limit_openmp()
     chosen = parse_scheduler(scheduler)
     split_file, submission_file, destination = Path(split_path), Path(submission_path), Path(output)
+    check_output(
+        destination, [Path(dataset_path), split_file, submission_file, None if labels is None else Path(labels)]
+    )
     manifest = read_manifest(split_file)
     split_sha = manifest_sha256(split_file)
     with open_scored_dataset(dataset_path, labels) as dataset, open_submission(submission_file) as submission:

@@ -2,7 +2,8 @@
 
 An HDF5 file: root attributes ``schema`` = "softprop-submission", ``schema_version``, ``method``,
 ``dataset_fingerprint``, ``split_sha256`` (and optionally ``description``,
-``runtime_ms_per_frame``, ``hardware``); ``/frame_uid`` (N,) UTF-8; and per view
+``runtime_ms_per_frame``, ``hardware`` and ``training_split_sha256``, the sha256 of the split the
+model trained on, which the leaderboard compares with its own); ``/frame_uid`` (N,) UTF-8; and per view
 ``/views/<view>/points`` (P, 3) float32 mm in the body frame with ``/views/<view>/offsets``
 (N+1,) int64. The view ``all`` is one prediction scored against every present view.
 
@@ -19,7 +20,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, TypeVar
 
 import h5py
 import numpy as np
@@ -46,6 +47,8 @@ ALL_VIEWS = "all"
 MAX_POINTS = 200_000_000  # 2.4 GB of float32 xyz: far beyond any benchmark split
 MAX_FRAMES = 10_000_000
 
+Default = TypeVar("Default", str, None)
+
 
 @dataclass(frozen=True)
 class SubmissionInfo:
@@ -56,6 +59,7 @@ class SubmissionInfo:
     runtime_ms_per_frame: float | None = None
     hardware: str = ""
     extra: Mapping[str, Any] = field(default_factory=dict)
+    training_split_sha256: str | None = None  # the split a trained model learnt from; None: not recorded
 
 
 class SubmissionWriter:
@@ -105,6 +109,8 @@ class SubmissionWriter:
                 file.attrs["hardware"] = self.info.hardware
                 if self.info.runtime_ms_per_frame is not None:
                     file.attrs["runtime_ms_per_frame"] = float(self.info.runtime_ms_per_frame)
+                if self.info.training_split_sha256 is not None:
+                    file.attrs["training_split_sha256"] = self.info.training_split_sha256
                 file.create_dataset("frame_uid", data=np.array(self._uids, dtype=h5py.string_dtype("utf-8")))
                 for view, clouds in self._points.items():
                     offsets = np.concatenate([[0], np.cumsum([len(cloud) for cloud in clouds])]).astype(np.int64)
@@ -118,6 +124,33 @@ class SubmissionWriter:
         return self.path
 
 
+def _text(file: h5py.File, name: str, where: str, default: Default) -> str | Default:
+    """The string root attribute ``name``, or ``default`` when absent; another type (an array, a number) is refused."""
+    if name not in file.attrs:
+        return default
+    value = file.attrs[name]
+    if not isinstance(value, str | bytes):
+        kind = f"an array of {value.dtype}" if isinstance(value, np.ndarray) else f"a {type(value).__name__}"
+        raise SubmissionError(f"{where}: /@{name} is {kind}, not a string; write it with SubmissionWriter")
+    try:
+        return attribute_text(value)
+    except UnicodeDecodeError:
+        raise SubmissionError(f"{where}: /@{name} is not UTF-8 text; write it with SubmissionWriter") from None
+
+
+def _runtime(file: h5py.File, where: str) -> float | None:
+    """``runtime_ms_per_frame``: absent, or one number (NaN allowed: the time was not measured)."""
+    value = file.attrs.get("runtime_ms_per_frame")
+    if value is None:
+        return None
+    array = np.asarray(value)
+    if array.shape != () or array.dtype.kind not in "fiu":
+        raise SubmissionError(
+            f"{where}: /@runtime_ms_per_frame is {array.dtype} {array.shape}, not one number; write it again"
+        )
+    return float(array)
+
+
 class SubmissionReader:
     """A validated-on-open, read-only submission. Use ``open_submission``."""
 
@@ -125,26 +158,31 @@ class SubmissionReader:
         self.path = path
         self._file = file
         where = str(path)
-        if attribute_text(file.attrs.get("schema", "")) != SUBMISSION_SCHEMA:
+        if _text(file, "schema", where, "") != SUBMISSION_SCHEMA:
             raise SubmissionError(f"{where}: /@schema is not '{SUBMISSION_SCHEMA}'; write it with SubmissionWriter")
-        version = attribute_text(file.attrs.get("schema_version", ""))
+        version = _text(file, "schema_version", where, "")
         if version.split(".")[0] != SUBMISSION_VERSION.split(".")[0]:
             raise SubmissionError(
                 f"{where}: submission version {version!r} is not {SUBMISSION_VERSION}; upgrade softprop-data"
             )
-        runtime = file.attrs.get("runtime_ms_per_frame")
         self.info = SubmissionInfo(
-            method=attribute_text(file.attrs.get("method", "")),
-            dataset_fingerprint=attribute_text(file.attrs.get("dataset_fingerprint", "")),
-            split_sha256=attribute_text(file.attrs.get("split_sha256", "")),
-            description=attribute_text(file.attrs.get("description", "")),
-            runtime_ms_per_frame=None if runtime is None else float(runtime),
-            hardware=attribute_text(file.attrs.get("hardware", "")),
+            method=_text(file, "method", where, ""),
+            dataset_fingerprint=_text(file, "dataset_fingerprint", where, ""),
+            split_sha256=_text(file, "split_sha256", where, ""),
+            description=_text(file, "description", where, ""),
+            runtime_ms_per_frame=_runtime(file, where),
+            hardware=_text(file, "hardware", where, ""),
+            training_split_sha256=_text(file, "training_split_sha256", where, None),
         )
         if not self.info.method:
             raise SubmissionError(f"{where}: /@method is missing; name the method")
         self.frame_uids = self._uids(where)
         self.views = self._views(where)
+
+    @property
+    def training_split_sha256(self) -> str | None:
+        """The sha256 of the split the model was trained on, or None where the submission does not say."""
+        return self.info.training_split_sha256
 
     def _uids(self, where: str) -> list[str]:
         node = self._file.get("frame_uid")

@@ -7,7 +7,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from softprop_data._atomic import refuse_existing
+from softprop_data._atomic import check_output_folder, refuse_existing, refuse_same_file
 from softprop_data.format.reader import open_dataset
 from softprop_data.splits.errors import SplitError
 from softprop_data.splits.leakage import leakage_report
@@ -72,7 +72,9 @@ def write_split(
 ) -> WrittenSplit:
     """``make_split`` with the leakage report, written to ``output`` (refused if it exists, unless ``overwrite``)."""
     destination = Path(output)
+    refuse_same_file(destination, [Path(dataset_path)], inside=False)
     refuse_existing(destination, overwrite)
+    check_output_folder(destination)
     manifest = split_with(dataset_path, method, options or SplitOptions(), seed=seed, name=name, progress=progress)
     return WrittenSplit(destination, write_manifest(manifest, destination), manifest)
 

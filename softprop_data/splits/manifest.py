@@ -8,7 +8,6 @@ submissions and results cite.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -18,6 +17,8 @@ from softprop_data._atomic import atomic_destination
 from softprop_data.format.public import PUBLIC_OF_ATTRIBUTE
 from softprop_data.format.reader import SoftPropDataset
 from softprop_data.splits.errors import SplitError
+from softprop_data.splits.manifest_checks import MANIFEST_LIMIT_BYTES, check_document
+from softprop_data.textio import dumps_strict, parse_json_text, read_text
 
 __all__ = [
     "PART_ORDER",
@@ -113,32 +114,34 @@ class SplitManifest:
 
 def write_manifest(manifest: SplitManifest, path: str | os.PathLike[str]) -> str:
     """Write the manifest as canonical JSON, atomically; return its sha256 (what results cite)."""
-    text = json.dumps(manifest.to_dict(), indent=1, sort_keys=True) + "\n"
+    text = dumps_strict(manifest.to_dict(), indent=1, sort_keys=True) + "\n"
     destination = Path(path)
     with atomic_destination(destination) as temporary:
         temporary.write_text(text, encoding="utf-8")
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
+def _manifest_text(path: str | os.PathLike[str]) -> str:
+    """The manifest's text: a regular file of at most ``MANIFEST_LIMIT_BYTES`` (a FIFO or device is refused)."""
+    return read_text(Path(path), what="split manifest", limit=MANIFEST_LIMIT_BYTES, error=SplitError)
+
+
 def manifest_sha256(path: str | os.PathLike[str]) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    """The sha256 of the manifest file's bytes (what submissions and results cite)."""
+    return hashlib.sha256(_manifest_text(path).encode("utf-8")).hexdigest()
 
 
 def read_manifest(path: str | os.PathLike[str]) -> SplitManifest:
-    """Read and check a manifest on its own: format, version, and parts that never overlap."""
+    """Read and check a manifest on its own: size, format, version, each field's range, and parts that never overlap."""
     where = str(path)
-    try:
-        document = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise SplitError(
-            f"{where}: cannot read a split manifest ({error}); make one with softprop-data split"
-        ) from None
+    document = parse_json_text(_manifest_text(path), source=where, what="split manifest", error=SplitError)
     if not isinstance(document, dict) or document.get("format") != SPLIT_FORMAT:
         raise SplitError(f"{where}: not a {SPLIT_FORMAT} manifest; make one with softprop-data split")
     if str(document.get("version", "")).split(".")[0] != SPLIT_VERSION.split(".")[0]:
         raise SplitError(
             f"{where}: split format version {document.get('version')} is not {SPLIT_VERSION}; upgrade softprop-data"
         )
+    check_document(document, where)
     manifest = SplitManifest.from_dict(document, where)
     seen: dict[str, str] = {}
     for part in manifest.parts:

@@ -75,7 +75,20 @@ def read_frames(dataset: SoftPropDataset) -> Frames:
         uids += [str(uid) for uid in file[f"sessions/{session}/frame_uid"].asstr()[()]]
         times.append(np.asarray(file[f"sessions/{session}/time_ns"][()], dtype=np.int64))
         sessions += [session] * len(times[-1])
+    _refuse_duplicates(dataset, uids, sessions)
     return Frames(uids, sessions, np.concatenate(times))
+
+
+def _refuse_duplicates(dataset: SoftPropDataset, uids: list[str], sessions: list[str]) -> None:
+    """A frame uid stored twice would land in two parts (or one twice): the manifest could never be read back."""
+    first: dict[str, int] = {}
+    for index, uid in enumerate(uids):
+        if uid in first:
+            raise SplitError(
+                f"{dataset.path}: frame uid {uid} is stored twice (sessions {sessions[first[uid]]} and "
+                f"{sessions[index]}); the file is damaged, so run softprop-data validate {dataset.path}"
+            )
+        first[uid] = index
 
 
 def _unit(salt: str, key: str) -> float:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from softprop_data._atomic import refuse_existing
+from softprop_data._atomic import check_output_folder, refuse_existing, refuse_same_file
 from softprop_data.format.reader import open_dataset
 from softprop_data.splits.errors import SplitError
 from softprop_data.splits.make import Progress, WrittenSplit, make_split
@@ -38,7 +38,9 @@ def official_split(
     from softprop_data.simulate.presets import get_preset  # the preset table, loaded only when a preset is asked for
 
     destination = Path(output)
+    refuse_same_file(destination, [Path(dataset_path)], inside=False)
     refuse_existing(destination, overwrite)
+    check_output_folder(destination)
     chosen = get_preset(preset) if isinstance(preset, str) else preset
     dataset_path = Path(dataset_path)
     with open_dataset(dataset_path) as dataset:

@@ -211,7 +211,7 @@ def test_missing_and_non_toml_files_are_refused_with_the_path(tmp_path: Path) ->
         read_mapping(tmp_path / "absent.toml")
     broken = tmp_path / "broken.toml"
     broken.write_text("[cameras\n")
-    with pytest.raises(SchemaError, match=r"broken.toml: not valid TOML"):
+    with pytest.raises(SchemaError, match=r"broken.toml: the mapping file is not valid TOML"):
         read_mapping(broken)
 
 

@@ -41,6 +41,6 @@ def test_truncated_or_foreign_files_are_refused_with_the_path(tmp_path: Path) ->
     (tmp_path / "cut.ply").write_bytes((tmp_path / "cut.ply").read_bytes()[:-7])
     with pytest.raises(SchemaError, match=r"cut.ply: the PLY file is shorter than its header says"):
         read_ply(tmp_path / "cut.ply")
-    (tmp_path / "text.ply").write_text("ply\nformat ascii 1.0\nelement vertex 0\nend_header\n")
-    with pytest.raises(SchemaError, match=r"text.ply: only binary_little_endian PLY is read"):
+    (tmp_path / "text.ply").write_text("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n")
+    with pytest.raises(SchemaError, match=r"text.ply: the PLY vertices have no x y z"):
         read_ply(tmp_path / "text.ply")

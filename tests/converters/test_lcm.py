@@ -13,7 +13,7 @@ from simulate.export_builders import SHA, by_stream, decode_png, rig, sessions
 from softprop_data.converters.base import BadMessage, ReaderOptions
 from softprop_data.converters.lcm import LcmLogReader, find_lcm_gen
 from softprop_data.errors import ConversionError
-from softprop_data.lcmtypes.softprop import cloud_t, image_t, pose_t
+from softprop_data.lcmtypes.softprop import cloud_t, depth_t, image_t, pose_t
 from softprop_data.records.messages import (
     CameraInfoMessage,
     CloudMessage,
@@ -212,3 +212,17 @@ def test_user_types_without_lcm_gen_fail_saying_what_to_install(
     monkeypatch.setenv("PATH", str(tmp_path))
     with pytest.raises(ConversionError, match=r"lcm-gen is not installed.*pip install lcm"):
         find_lcm_gen()
+
+
+def test_a_32fc1_depth_in_metres_reads_like_a_16uc1_depth_in_millimetres(tmp_path: Path) -> None:
+    metres = np.array([[0.5, np.nan], [np.inf, 1.25]], dtype="<f4")
+    depth = depth_t()
+    depth.utime, depth.timestamp_ns, depth.frame_id = 7, 7_000, "kinect0"
+    depth.width, depth.height, depth.encoding, depth.depth_scale_mm = 2, 2, "32FC1", 1.0
+    depth.data = metres.tobytes()
+    depth.size = len(depth.data)
+    path = write_log(tmp_path / "float-depth", [("KINECT0_DEPTH", depth)])
+    [message] = LcmLogReader(path).messages(["KINECT0_DEPTH"])
+    assert isinstance(message, DepthMessage) and message.depth.dtype == np.float32
+    millimetres = message.depth * message.depth_scale_mm
+    np.testing.assert_array_equal(millimetres, [[500.0, 0.0], [0.0, 1250.0]])  # no return is 0, as in 16UC1

@@ -35,11 +35,20 @@ def make_scene(root: Path) -> Scene:
     return Scene(root, Path(dataset), split, sha)
 
 
-def write_submission(scene: Scene, path: Path, shift_mm: float = 0.0, method: str = "shifted") -> Path:
+def write_submission(
+    scene: Scene, path: Path, shift_mm: float = 0.0, method: str = "shifted", training_split_sha256: str | None = None
+) -> Path:
     """The test part's ground truth moved by ``shift_mm`` along x, as a submission."""
     manifest = json.loads(scene.split.read_text())
     with open_dataset(scene.dataset) as dataset:
-        info = SubmissionInfo(method, dataset.fingerprint, scene.split_sha, runtime_ms_per_frame=1.5, hardware="cpu")
+        info = SubmissionInfo(
+            method,
+            dataset.fingerprint,
+            scene.split_sha,
+            runtime_ms_per_frame=1.5,
+            hardware="cpu",
+            training_split_sha256=training_split_sha256,
+        )
         with SubmissionWriter(path, info, ["kinect0"]) as writer:
             for uid in manifest["parts"]["test"]["frame_uids"]:
                 cloud = dataset.cloud("kinect0", dataset.index_of(uid))
@@ -71,6 +80,7 @@ def fake_entry(
         "chamfer_mm": _stats(chamfer),
         "fscore@5mm": _stats(fscore),
         "relative_error": hausdorff / 100.0,
+        "frames": 4,
         "by_session": {
             "hausdorff_mm": {"s01": _stats(hausdorff * 0.9), "s02": _stats(hausdorff * 1.1)},
             "chamfer_mm": {"s01": _stats(chamfer), "s02": _stats(chamfer)},

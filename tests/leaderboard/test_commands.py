@@ -58,7 +58,7 @@ def test_a_results_file_is_not_accepted_as_a_submission(scene: Scene, tmp_path: 
     claimed.write_text(json.dumps({"hausdorff_mm": {"mean": 0.0}}))
     result = _submit(scene, tmp_path / "lb.sqlite", claimed, "cheat")
     assert result.exit_code == 1 and "not an HDF5 file" in result.output
-    assert LeaderboardStore(tmp_path / "lb.sqlite").entries() == []
+    assert not (tmp_path / "lb.sqlite").exists()  # a refused submission leaves no new store behind
 
 
 def test_submit_with_hidden_labels_scores_like_the_full_file(scene: Scene, tmp_path: Path) -> None:

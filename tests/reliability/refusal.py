@@ -38,9 +38,7 @@ def run_cli(args: Sequence[str | Path]) -> Result:
     return CliRunner().invoke(main, [str(arg) for arg in args], catch_exceptions=False)
 
 
-def refused(
-    args: Sequence[str | Path], *, exit_code: int, names: Sequence[str | Path], inputs: Sequence[Path]
-) -> str:
+def refused(args: Sequence[str | Path], *, exit_code: int, names: Sequence[str | Path], inputs: Sequence[Path]) -> str:
     """Run ``args``, assert the refusal (see the module doc) and return the one line."""
     before = fingerprint_inputs(inputs)
     result = run_cli(args)

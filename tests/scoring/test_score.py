@@ -88,13 +88,15 @@ def test_the_returned_results_are_the_results_file_and_name_the_plots(
     assert scored.scores.frames == scored.results["frames"] and "visible_hausdorff_mm" in scored.scores.metrics
 
 
-def test_scoring_limits_openmp_unless_a_thread_count_was_chosen(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_scoring_limits_openmp_while_it_runs_unless_a_thread_count_was_chosen(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("OMP_NUM_THREADS", "3")
-    limit_openmp()
+    with limit_openmp():
+        assert os.environ["OMP_NUM_THREADS"] == "3"
     assert os.environ["OMP_NUM_THREADS"] == "3"
     monkeypatch.delenv("OMP_NUM_THREADS")
-    limit_openmp()
-    assert os.environ["OMP_NUM_THREADS"] == "1"
+    with limit_openmp():
+        assert os.environ["OMP_NUM_THREADS"] == "1"
+    assert "OMP_NUM_THREADS" not in os.environ, "torch imported after scoring must still see every core"
 
 
 def test_a_shifted_prediction_scores_the_shift(setup: dict[str, Path | str], tmp_path: Path) -> None:

@@ -52,18 +52,19 @@ class depth_t(object):
         self.depth_scale_mm = 0.0
         """
         "16UC1": height*width little-endian uint16, row-major; 0 = no return
+        "32FC1": height*width little-endian float32 metres; 0, NaN or inf = no return
         LCM Type: double
         """
 
         self.size = 0
         """
-        millimetres per depth unit
+        millimetres per depth unit (16UC1; 32FC1 is always metres)
         LCM Type: int32_t
         """
 
         self.data = b""
         """
-        number of bytes in data (2 * width * height)
+        number of bytes in data (2 or 4 * width * height)
         LCM Type: byte[size]
         """
 

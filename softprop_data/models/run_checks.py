@@ -1,0 +1,213 @@
+"""The ranges of every number in ``run.json``, checked before anything is built from it.
+
+``run.json`` is untrusted input (a run folder may come from anywhere): a latent of 1e12, an image of
+100,000 x 100,000 pixels or an unknown model would otherwise be allocated or looked up first. Each
+field below has a type and a range (docs/models.md, "run.json"); ``check_run`` refuses a field
+outside it in one line naming the file and the field, and ``TrainConfig.check`` holds the training
+options to the same ranges, so that every run ``train`` writes reads back.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from typing import Any, NamedTuple
+
+from softprop_data.models.decoders import DECODERS
+from softprop_data.models.errors import CheckpointError
+from softprop_data.models.prototypes import PROTOTYPES
+from softprop_data.records.dataset import NAME_PATTERN
+
+__all__ = ["RANGES", "Range", "check_run", "range_problem"]
+
+
+class Range(NamedTuple):
+    low: float
+    high: float
+    integer: bool = True
+
+
+RANGES: dict[str, Range] = {
+    "latent": Range(1, 8192),
+    "image_side": Range(16, 4096),  # each of width and height, in pixels
+    "views": Range(1, 64),
+    "channels": Range(3, 192),  # 3 per internal camera, 1 to 64 cameras
+    "points": Range(1, 1_000_000),  # training points per view
+    "batch_size": Range(1, 4096),
+    "epochs": Range(1, 1_000_000),
+    "workers": Range(0, 256),
+    "seed": Range(-(2**63), 2**63 - 1),
+    "learning_rate": Range(0, 10, integer=False),  # exclusive of 0
+    "budget_minutes": Range(0, 1e7, integer=False),  # exclusive of 0; or null
+    "history": Range(0, 1_000_000),  # epochs recorded
+    "count": Range(0, 10**15),  # weights, stored floats
+}
+MAX_TEXT = 1000
+_HEX64 = re.compile(r"[0-9a-f]{64}")
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else f"{text[:57]}..."
+
+
+def range_problem(value: Any, name: str) -> str | None:
+    """Why ``value`` is outside ``RANGES[name]`` (or of the wrong type), or None."""
+    bounds = RANGES[name]
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return f"is {_shown(value)}, not a number"
+    if bounds.integer and not isinstance(value, int):
+        return f"is {_shown(value)}, not an integer"
+    exclusive = not bounds.integer and bounds.low == 0
+    low_ok = value > bounds.low if exclusive else value >= bounds.low
+    if not (math.isfinite(value) and low_ok and value <= bounds.high):
+        low = f"({bounds.low:g}" if exclusive else f"[{bounds.low:g}"
+        return f"is {_shown(value)}, outside {low}, {bounds.high:g}]"
+    return None
+
+
+class _Fields:
+    """One object of run.json, each field checked as it is asked for."""
+
+    def __init__(self, document: Any, where: str, prefix: str) -> None:
+        self.where, self.prefix = where, prefix
+        if not isinstance(document, Mapping):
+            raise self.wrong("", f"is {_shown(document)}, not an object")
+        self.document = document
+
+    def wrong(self, field: str, problem: str) -> CheckpointError:
+        name = f"{self.prefix}.{field}" if self.prefix and field else self.prefix or field
+        return CheckpointError(f"{self.where}: {name} {problem}; retrain, or restore the run folder's run.json")
+
+    def get(self, field: str) -> Any:
+        if field not in self.document:
+            raise self.wrong(field, "is missing")
+        return self.document[field]
+
+    def number(self, field: str, name: str | None = None, *, optional: bool = False) -> None:
+        if optional and self.document.get(field) is None:
+            return
+        problem = range_problem(self.get(field), name or field)
+        if problem is not None:
+            raise self.wrong(field, problem)
+
+    def text(self, field: str, *, pattern: re.Pattern[str] | None = None, choices: tuple[str, ...] = ()) -> None:
+        value = self.get(field)
+        if not isinstance(value, str) or len(value) > MAX_TEXT:
+            raise self.wrong(field, f"is {_shown(value)}, not a string")
+        if choices and value not in choices:
+            raise self.wrong(field, f"is {_shown(value)}, not one of {', '.join(choices)}")
+        if pattern is not None and not pattern.fullmatch(value):
+            raise self.wrong(field, f"is {_shown(value)}, which does not match {pattern.pattern}")
+
+    def flag(self, field: str) -> None:
+        if field in self.document and not isinstance(self.document[field], bool):
+            raise self.wrong(field, f"is {_shown(self.document[field])}, not true or false")
+
+    def image_size(self) -> None:
+        value = self.get("image_size")
+        if not isinstance(value, list) or len(value) != 2:
+            raise self.wrong("image_size", f"is {_shown(value)}, not [width, height]")
+        for side in value:
+            problem = range_problem(side, "image_side")
+            if problem is not None:
+                raise self.wrong("image_size", f"side {problem}")
+
+
+def _check_model(model: Any, where: str) -> None:
+    fields = _Fields(model, where, "model")
+    fields.text("model", choices=DECODERS)
+    fields.text("prototype", choices=PROTOTYPES)
+    fields.number("latent")
+    fields.number("channels")
+    fields.image_size()
+    fields.flag("project")
+    views = fields.get("views")
+    if not isinstance(views, list) or range_problem(len(views), "views") is not None:
+        raise fields.wrong("views", f"is {_shown(views)}, not a list of 1 to 64 view names")
+    if any(not isinstance(view, str) or not NAME_PATTERN.fullmatch(view) for view in views) or len(set(views)) < len(
+        views
+    ):
+        raise fields.wrong("views", f"is {_shown(views)}, not distinct names matching {NAME_PATTERN.pattern}")
+    if fields.get("channels") % 3:
+        raise fields.wrong("channels", f"is {fields.get('channels')}, not 3 per internal camera")
+    if not isinstance(model.get("extra", {}), dict):
+        raise fields.wrong("extra", "is not an object")
+
+
+def _check_train(train: Any, where: str) -> None:
+    """The training options, as ``--resume`` reads them back (absent ones take their defaults)."""
+    fields = _Fields(train, where, "train")
+    present = set(fields.document)
+    for name in ("latent", "points", "batch_size", "epochs", "workers", "seed", "learning_rate"):
+        if name in present:
+            fields.number(name)
+    fields.number("budget_minutes", optional=True)
+    if "image_size" in present:
+        fields.image_size()
+    if "model" in present:
+        fields.text("model", choices=DECODERS)
+    if "prototype" in present:
+        fields.text("prototype", choices=PROTOTYPES)
+    if "device" in present:
+        fields.text("device")
+    if fields.document.get("project") is not None:
+        fields.flag("project")
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check_normalization(normalization: Any, where: str) -> None:
+    fields = _Fields(normalization, where, "normalization")
+    center, scale = fields.get("center"), fields.get("scale")
+    if not isinstance(center, list) or len(center) != 3 or not all(_finite(value) for value in center):
+        raise fields.wrong("center", f"is {_shown(center)}, not three finite numbers (mm)")
+    if not _finite(scale) or scale <= 0:
+        raise fields.wrong("scale", f"is {_shown(scale)}, not a positive finite number (mm)")
+
+
+def _check_record(run: Mapping[str, Any], where: str) -> None:
+    fields = _Fields(run, where, "")
+    fields.text("dataset")
+    fields.text("dataset_fingerprint")
+    fields.text("split")
+    fields.text("split_sha256", pattern=_HEX64)
+    history = fields.get("history")
+    if not isinstance(history, list) or range_problem(len(history), "history") is not None:
+        raise fields.wrong("history", "is not a list of at most 1,000,000 epoch records")
+    if any(not isinstance(record, dict) for record in history):
+        raise fields.wrong("history", "holds an entry that is not an epoch record")
+    best = run.get("best")
+    if best is not None:
+        _Fields(best, where, "best").number("epoch", "epochs")
+    counts = _Fields(fields.get("parameters"), where, "parameters")
+    for name in ("total", "encoder", "decoder_per_view"):
+        counts.number(name, "count")
+    fields.number("knn_stored_floats", "count", optional=True)
+    if "method" in run:
+        fields.text("method")
+
+
+def check_run(run: Any, where: str) -> None:
+    """Refuse a run description (schema keys aside) with a field of the wrong type or out of its range."""
+    if not isinstance(run, Mapping):
+        raise CheckpointError(f"{where}: not a run description (an object); retrain, or restore run.json")
+    _check_record(run, where)
+    _check_model(run.get("model"), where)
+    _check_train(run.get("train"), where)
+    _check_normalization(run.get("normalization"), where)
+    if "training" in run:
+        _check_training(run["training"], where)
+
+
+def _check_training(training: Any, where: str) -> None:
+    """What the run learnt from: the part, the val part and the file of frame uids beside run.json."""
+    fields = _Fields(training, where, "training")
+    fields.text("part", pattern=NAME_PATTERN)
+    if fields.get("val_part") is not None:
+        fields.text("val_part", pattern=NAME_PATTERN)
+    fields.text("frame_uids_file", pattern=NAME_PATTERN)
+    fields.number("frames", "count")
