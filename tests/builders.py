@@ -115,3 +115,43 @@ def write_dataset(
     given["frames"] = frames
     given["sessions"] = SESSIONS
     return given
+
+
+IDENTITY_TOML = "[[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]"
+
+
+def rgbd_scene_mapping(sessions: dict[str, str]) -> str:
+    """The mapping of one RGB-D camera (Open3D's raw layout) seeing a static scene; ``sessions``: id -> recording."""
+    session_tables = "".join(
+        f'[sessions.{session}]\nrecording = "{recording}"\ndeformation = "free"\n'
+        for session, recording in sessions.items()
+    )
+    return f"""mapping_version = "1.0.0"
+[source]
+kind = "raw"
+sha256 = "{"0" * 64}"
+[sync]
+reference = "camera/color"
+tolerance_ms = 5.0
+[body]
+name = "scene"
+size_mm = 1000.0
+prototype = "prototype.ply"
+[body.normalization]
+center = [0.0, 0.0, 1500.0]
+scale = 1500.0
+[body.pose]
+source = "static"
+T_world_body = {IDENTITY_TOML}
+[cameras.rgb]
+image = "camera/color"
+camera_info = "camera/camera_info"
+T_body_camera = {IDENTITY_TOML}
+[views.depth]
+depth = "camera/depth"
+color = "camera/color"
+camera_info = "camera/camera_info"
+T_world_view = {IDENTITY_TOML}
+[views.depth.registration]
+method = "identity"
+{session_tables}"""

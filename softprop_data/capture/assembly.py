@@ -90,7 +90,10 @@ class FrameAssembler:
         if pose.source == "tag":
             return self._tag_pose(time_ns, messages)
         if pose.T_world_body is None:
-            raise ConversionError(f"{self.where}: the mapping gives no T_world_body and no pose topic")
+            raise ConversionError(
+                f"{self.where}: the mapping gives no T_world_body and no pose topic; "
+                "set [body.pose] T_world_body or a pose topic"
+            )
         return np.asarray(pose.T_world_body, dtype=np.float64), None
 
     def _tag_pose(self, time_ns: int, messages: dict[str, Message]) -> Located | None:

@@ -102,7 +102,9 @@ def read_ply(path: Path, *, max_points: int | None = None) -> PlyData:
     header = _header(path, content)
     vertices = sum(element.count for element in header.elements if element.name == "vertex")
     if max_points is not None and vertices > max_points:
-        raise SchemaError(f"{path}: the PLY file holds {vertices} points, over the limit of {max_points}")
+        raise SchemaError(
+            f"{path}: the PLY file holds {vertices} points, over the limit of {max_points}; down-sample it first"
+        )
     body = memoryview(content)[header.start :]
     try:
         read = _read_ascii(header, body) if header.order == "ascii" else _read_binary(header, body)

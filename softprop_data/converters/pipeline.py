@@ -115,7 +115,10 @@ class _Conversion:
                 with SessionConverter(session, self.plan.mapping, self.options, self.bad) as converter:
                     self._convert_session(converter, source)
             if self.writer is None:
-                raise ConversionError(f"{self.plan.folder}: the mapping lists no session to convert")
+                raise ConversionError(
+                    f"{self.plan.folder}: the mapping lists no session to convert; "
+                    "add a [sessions.<id>] table naming the recording"
+                )
             if self.options.normalization == "data" and self.bounds:
                 center, scale = normalization_for(self.bounds)
                 self.writer.set_normalization(Normalization(center, scale))

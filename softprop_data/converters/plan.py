@@ -63,7 +63,9 @@ class ConvertOptions:
             if value is not None and not 0 < value <= high:
                 raise UsageError(f"{name} {value!r} is outside (0, {high:g}]; give a value in that range")
         if not 1 <= self.prototype_points <= MAX_POINTS:
-            raise UsageError(f"prototype_points {self.prototype_points!r} is outside 1..{MAX_POINTS}")
+            raise UsageError(
+                f"prototype_points {self.prototype_points!r} is outside 1..{MAX_POINTS}; choose a count in that range"
+            )
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,7 @@ def open_hdf5(path: Path) -> h5py.File:
     if not path.exists():
         raise DatasetError(f"{path}: no such file; check the path")
     if path.is_dir():
-        raise DatasetError(f"{path}: is a folder, not a softprop HDF5 file")
+        raise DatasetError(f"{path}: is a folder, not a softprop HDF5 file; give the .h5 file inside it")
     if not h5py.is_hdf5(path):
         raise DatasetError(
             f"{path}: not an HDF5 file; give a softprop .h5 file (convert recordings with softprop-data convert)"

@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 import pytest
+from builders import rgbd_scene_mapping
 
 from softprop_data.capture.ply import write_ply
 from softprop_data.converters import ConvertOptions, convert
@@ -111,44 +112,9 @@ def test_a_tiff_depth_folder_reads_as_its_png_twin(tmp_path: Path) -> None:
         np.testing.assert_allclose(metres.depth * metres.depth_scale_mm, png.depth, atol=1e-3)
 
 
-MAPPING = """mapping_version = "1.0.0"
-[source]
-kind = "raw"
-sha256 = "{zeros}"
-[sync]
-reference = "camera/color"
-tolerance_ms = 5.0
-[body]
-name = "scene"
-size_mm = 1000.0
-prototype = "prototype.ply"
-[body.normalization]
-center = [0.0, 0.0, 1500.0]
-scale = 1500.0
-[body.pose]
-source = "static"
-T_world_body = {identity}
-[cameras.rgb]
-image = "camera/color"
-camera_info = "camera/camera_info"
-T_body_camera = {identity}
-[views.depth]
-depth = "camera/depth"
-color = "camera/color"
-camera_info = "camera/camera_info"
-T_world_view = {identity}
-[views.depth.registration]
-method = "identity"
-[sessions.png]
-recording = "png"
-deformation = "free"
-"""
-
-
 @pytest.mark.skipif(not PRIMESENSE.is_dir(), reason=f"the external Open3D RGB-D sample is absent ({PRIMESENSE})")
 def test_the_primesense_folder_with_tiff_depth_converts_to_the_same_clouds(tmp_path: Path) -> None:
-    identity = "[[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]"
-    (tmp_path / "mapping.toml").write_text(MAPPING.format(zeros="0" * 64, identity=identity))
+    (tmp_path / "mapping.toml").write_text(rgbd_scene_mapping({"png": "png"}))
     write_ply(tmp_path / "prototype.ply", np.zeros((4, 3), np.float32))
     clouds = {}
     for name, suffix in (("png", ".png"), ("tif", ".tif"), ("metres", ".tiff")):

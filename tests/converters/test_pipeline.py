@@ -9,6 +9,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from builders import rgbd_scene_mapping
 from click.testing import CliRunner
 
 from softprop_data.cli import main
@@ -239,41 +240,7 @@ def test_the_primesense_rgbd_folder_converts_through_the_raw_path(tmp_path: Path
     from softprop_data.converters.raw import RawPattern
 
     mapping = tmp_path / "mapping.toml"
-    identity = "[[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]"
-    mapping.write_text(
-        f"""mapping_version = "1.0.0"
-[source]
-kind = "raw"
-sha256 = "{"0" * 64}"
-[sync]
-reference = "camera/color"
-tolerance_ms = 5.0
-[body]
-name = "scene"
-size_mm = 1000.0
-prototype = "prototype.ply"
-[body.normalization]
-center = [0.0, 0.0, 1500.0]
-scale = 1500.0
-[body.pose]
-source = "static"
-T_world_body = {identity}
-[cameras.rgb]
-image = "camera/color"
-camera_info = "camera/camera_info"
-T_body_camera = {identity}
-[views.depth]
-depth = "camera/depth"
-color = "camera/color"
-camera_info = "camera/camera_info"
-T_world_view = {identity}
-[views.depth.registration]
-method = "identity"
-[sessions.primesense]
-recording = "open3d_rgbd"
-deformation = "free"
-"""
-    )
+    mapping.write_text(rgbd_scene_mapping({"primesense": "open3d_rgbd"}))
     write_ply(tmp_path / "prototype.ply", np.zeros((4, 3), np.float32))
     options = ConvertOptions(raw_pattern=RawPattern.rgbd())
     result = convert([SHARED / "open3d_rgbd"], tmp_path / "primesense.h5", mapping_path=mapping, options=options)
