@@ -138,7 +138,9 @@ def test_a_missing_file_is_bad_data(tmp_path: Path) -> None:
 
 
 def test_migrate_on_a_current_file_says_there_is_nothing_to_do(dataset_path: Path, tmp_path: Path) -> None:
-    result = CliRunner().invoke(main, ["migrate", str(dataset_path), "-o", str(tmp_path / "new.h5")])
+    current = tmp_path / "current.h5"
+    assert CliRunner().invoke(main, ["migrate", str(dataset_path), "-o", str(current)]).exit_code == 0  # 1.0 -> 1.1
+    result = CliRunner().invoke(main, ["migrate", str(current), "-o", str(tmp_path / "new.h5")])
     assert result.exit_code == 1
     assert "nothing to migrate" in result.output
     assert not (tmp_path / "new.h5").exists()

@@ -54,6 +54,21 @@ def test_an_existing_output_needs_overwrite(tmp_path: Path) -> None:
     assert validate(output) == []
 
 
+def test_simulate_truth_stores_the_truth_inside_the_dataset_and_no_side_file(tmp_path: Path) -> None:
+    from softprop_data.format import open_dataset
+
+    output = tmp_path / "balloon.h5"
+    arguments = ["simulate", "--body", "balloon", "--frames", "2", "--sessions", "1", "-o", str(output), "--truth"]
+    result = CliRunner().invoke(main, [*arguments, *FAST])
+    assert result.exit_code == 0, result.output
+    assert [path.name for path in tmp_path.iterdir()] == ["balloon.h5"]
+    assert validate(output) == []
+    with open_dataset(output) as dataset:
+        assert dataset.has_truth and dataset.truth(1) is not None
+        cloud = dataset.view_cloud("kinect0", 1)
+        assert cloud is not None and cloud.pixel_class is not None
+
+
 @pytest.mark.slow
 def test_the_quick_demo_runs_every_stage_and_resumes(tmp_path: Path) -> None:
     folder = tmp_path / "demo"

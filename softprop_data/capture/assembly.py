@@ -4,7 +4,9 @@
 message) and returns a :class:`~softprop_data.records.dataset.Frame`: the internal images as they
 came, the body pose (tracked, from tags in the views' colour images, or the mapping's static
 one), and each outside view's depth or cloud moved into the body frame, cleaned where the view's
-``processing`` table asks. It keeps the counts a conversion reports (frames without a tag, depth
+``processing`` table asks; a cleaned view with its colour image (RGB-D) carries its pixel classes
+(body / occluder / background, ``capture.cleaning.pixel_classes``), any other cleaned view its
+visibility mask. It keeps the counts a conversion reports (frames without a tag, depth
 images without their colour image) and each cloud's bounding box, for the normalization.
 """
 
@@ -177,6 +179,8 @@ class FrameAssembler:
         )
         if len(cleaned.points_body) == 0:
             return None
+        if cleaned.pixel_class is not None:  # RGB-D: the pixel classes (format 1.1) supersede the mask
+            return ViewCloud(cleaned.points_body, colors=cleaned.colors, pixel_class=cleaned.pixel_class)
         return ViewCloud(cleaned.points_body, colors=cleaned.colors, visibility=cleaned.visibility)
 
     def _cleaning_options(self, view: ViewMapping) -> CleaningOptions:

@@ -23,6 +23,16 @@ range with low > high wraps through 0 (reds).
 
 Outliers: k = 20 neighbours, std ratio 2.0. Down-sampling: 4096 points, uniformly at random
 (seeded); ``voxel`` gives a spatially even cloud instead, at the cost of a bisection per frame.
+
+Pixel classes (format 1.1, :class:`~softprop_data.records.dataset.PixelClass`), for a view cleaned
+with its registered colour image (RGB-D), from the chroma key and the depth (``pixel_classes``):
+
+- BODY: the pixel's point survived the cleaning into the cloud (before down-sampling: every pixel
+  of ``CleanedView.visibility``);
+- BACKGROUND: no return; or a pixel the chroma key calls background (the curtain); or a return
+  behind the body's farthest surface in this frame (camera z beyond the farthest body point's);
+- OCCLUDER: any other return: in front of (or beside) the body and not the body, such as hands,
+  forearms, tools, and what the crop or the outlier removal took out there.
 """
 
 from __future__ import annotations
@@ -37,6 +47,7 @@ from pykdtree.kdtree import KDTree
 
 from softprop_data.capture.depth import check_depth_size, depth_to_points
 from softprop_data.errors import ConversionError
+from softprop_data.records.dataset import PixelClass
 
 __all__ = [
     "ChromaKey",
@@ -47,6 +58,7 @@ __all__ = [
     "crop_mask",
     "downsample",
     "outlier_mask",
+    "pixel_classes",
 ]
 
 _QUERY_ENTRIES = 1 << 21  # neighbour distances per KD-tree query block (16 MiB of float64)
@@ -94,6 +106,10 @@ class ChromaKey:
     def occluder_mask(self, color_rgb: npt.NDArray[np.uint8]) -> BoolArray:
         """(H, W) True on glove pixels."""
         return _any_of(self.gloves, color_rgb)
+
+    def background_mask(self, color_rgb: npt.NDArray[np.uint8]) -> BoolArray:
+        """(H, W) True on background (curtain) pixels."""
+        return _any_of(self.background, color_rgb)
 
     def keep_mask(self, color_rgb: npt.NDArray[np.uint8]) -> BoolArray:
         """(H, W) True on pixels that are neither background nor glove."""
@@ -222,7 +238,11 @@ class CleaningOptions:
 
 @dataclass(frozen=True)
 class CleanedView:
-    """One cleaned view. ``visibility`` is every pixel kept as body, before down-sampling."""
+    """One cleaned view. ``visibility`` is every pixel kept as body, before down-sampling.
+
+    ``pixel_class`` (H, W) uint8 is each pixel's :class:`PixelClass` (see the module docstring),
+    given where the view came with its colour image (RGB-D); None otherwise.
+    """
 
     points_body: npt.NDArray[np.float32]  # (N, 3) mm in the body frame
     rows: Indices  # (N,) pixel row of each point
@@ -230,6 +250,7 @@ class CleanedView:
     colors: npt.NDArray[np.uint8] | None  # (N, 3) RGB, when a colour image was given
     visibility: BoolArray  # (H, W)
     occluders: BoolArray  # (H, W) glove pixels (all False without colour or chroma key)
+    pixel_class: npt.NDArray[np.uint8] | None = None  # (H, W) PixelClass, with a colour image
 
 
 def _check_sizes(
@@ -241,6 +262,29 @@ def _check_sizes(
             f"{where}: the colour image is {color_rgb.shape[1]}x{color_rgb.shape[0]}, its depth {width}x{height}; "
             "use a colour stream registered to the depth (same size)"
         )
+
+
+def pixel_classes(camera_z: FloatArray, body: BoolArray, background: BoolArray | None = None) -> npt.NDArray[np.uint8]:
+    """(H, W) uint8 :class:`PixelClass` of every pixel of one depth frame.
+
+    ``camera_z`` (H, W) is each pixel's return in mm along the camera's z (0 or not finite: no
+    return); ``body`` (H, W) marks the pixels whose point survived cleaning into the cloud;
+    ``background`` (H, W) the pixels the chroma key calls background (the curtain), if any. BODY
+    where ``body``; BACKGROUND where there is no return, where ``background``, or where the return
+    lies behind the farthest body pixel's (every return when no pixel is body: nothing to be in
+    front of); OCCLUDER for every other return.
+    """
+    z = np.asarray(camera_z, dtype=np.float64)
+    returns = np.isfinite(z) & (z > 0)
+    body = np.asarray(body, dtype=bool) & returns
+    farthest = float(z[body].max()) if body.any() else -np.inf
+    occluder = returns & ~body & (z <= farthest)
+    if background is not None:
+        occluder &= ~np.asarray(background, dtype=bool)
+    classes = np.full(z.shape, PixelClass.BACKGROUND, dtype=np.uint8)
+    classes[occluder] = PixelClass.OCCLUDER
+    classes[body] = PixelClass.BODY
+    return classes
 
 
 def clean_view(
@@ -255,7 +299,8 @@ def clean_view(
     height: int,
     where: str,
 ) -> CleanedView:
-    """The body's points in one depth frame, cleaned (see the module docstring for the steps).
+    """The body's points in one depth frame, cleaned (see the module docstring for the steps), and
+    with a colour image the pixel classes of the frame.
 
     ``width`` and ``height`` are the intrinsics' image size; ``where`` names the view and frame in
     errors (e.g. ``"view kinect0 in frame 17"``).
@@ -267,15 +312,20 @@ def clean_view(
     if len(points) and not kept.any():
         raise ConversionError(f"{where}: the crop removes every point; widen range_mm or box_mm in the mapping")
     occluders = np.zeros(depth.shape, dtype=bool)
+    background = None
     if color_rgb is not None and options.chroma is not None:
         occluders = options.chroma.occluder_mask(color_rgb)
-        kept &= options.chroma.keep_mask(color_rgb)[rows, columns]
+        background = options.chroma.background_mask(color_rgb)
+        kept &= ~(occluders | background)[rows, columns]
+    camera_z = np.zeros(depth.shape, dtype=np.float64)
+    camera_z[rows, columns] = points[:, 2]
     points, rows, columns = points[kept], rows[kept], columns[kept]
     if options.outlier_neighbours > 0:
         inliers = ~outlier_mask(points, options.outlier_neighbours, options.outlier_std_ratio)
         points, rows, columns = points[inliers], rows[inliers], columns[inliers]
     visibility = np.zeros(depth.shape, dtype=bool)
     visibility[rows, columns] = True
+    classes = None if color_rgb is None else pixel_classes(camera_z, visibility, background)
     if options.target_points is not None:
         chosen = downsample(points, options.target_points, options.downsample, options.seed)
         points, rows, columns = points[chosen], rows[chosen], columns[chosen]
@@ -287,4 +337,5 @@ def clean_view(
         colors=None if color_rgb is None else np.asarray(color_rgb[rows, columns], dtype=np.uint8),
         visibility=visibility,
         occluders=occluders,
+        pixel_class=classes,
     )

@@ -56,7 +56,10 @@ def info(file: Path, as_json: bool) -> None:
 @click.argument("file", type=DATA_FILE)
 @output_option("Where to write the migrated file (a new path).", NEW_FILE)
 def migrate(file: Path, output: Path) -> None:
-    """Rewrite FILE, made under an older major schema version, in the current version."""
+    """Rewrite FILE, made under an older schema version, in the current version.
+
+    A 1.0 file becomes 1.1: everything is copied, and views with visibility masks gain pixel classes.
+    """
     from softprop_data.format.migrate import migrate as migrate_file
 
     result = migrate_file(file, output)

@@ -94,9 +94,11 @@ def submit_command(
             f"{entry.dataset_name} / {entry.split_name}); not counted twice"
         )
     else:
+        floor = entry.board_floor["metrics"]["hausdorff_mm"]["mean"] if entry.board_floor else None
         click.echo(
             f"{store}: entry {added.entry_id}, {entry.method} on {entry.dataset_name} / {entry.split_name}: "
             f"mean Hausdorff {mean:.3f} mm ({entry.metric_version})"
+            + ("" if floor is None else f"; the board's floor (oracle, not ranked) {floor:.3f} mm")
         )
 
 
@@ -107,12 +109,15 @@ def submit_command(
 @_store_option
 @json_option("Print a list of entries, best first, with their scores.")
 def show(dataset: str | None, split: str | None, metric: str, store: Path, as_json: bool) -> None:
-    """Print the ranked boards, one per dataset and split (ties: docs/leaderboard.md); reads the store only.
+    """Print the ranked boards, one per dataset, split, part and metric version (ties: docs/leaderboard.md).
 
-    An entry that breaks the entry schema is left out of the boards, with one warning line for each.
+    The store is only read. Each board shows its floor row (the oracle, never ranked) or says why it
+    has none; 1.0 boards are labelled. An entry that breaks the entry schema is left out of the
+    boards, with one warning line for each.
     """
     from softprop_data.leaderboard.ranking import boards
     from softprop_data.leaderboard.store import read_store
+    from softprop_data.leaderboard.versions import FLOOR_LABEL
 
     stored = read_store(store)
     for problem in stored.invalid:
@@ -125,13 +130,22 @@ def show(dataset: str | None, split: str | None, metric: str, store: Path, as_js
         click.echo(f"{store}: no entries" + (" match" if dataset or split else ""))
     for board in made:
         click.echo(f"{board.title} (dataset {board.dataset_fingerprint[:12]}…, split {board.split_sha256[:12]}…)")
+        for note in (board.version_label, board.metric_note, board.floor_note):
+            if note:
+                click.echo(f"  {note}")
         click.echo(f"  {'rank':>4}  {'method':<28}{metric:>22}{'chamfer_mm.mean':>18}  authors")
         for ranked in board.ranked:
-            value = "—" if ranked.value is None else f"{ranked.value:.4f}"
             chamfer = ranked.entry.results.get("chamfer_mm", {}).get("mean")
-            chamfer_text = "—" if chamfer is None else f"{chamfer:.4f}"
-            method = ranked.entry.method[:27]
-            click.echo(f"  {ranked.rank:>4}  {method:<28}{value:>22}{chamfer_text:>18}  {ranked.entry.authors}")
+            rank = "—" if ranked.rank is None else str(ranked.rank)
+            row = f"  {rank:>4}  {ranked.entry.method[:27]:<28}{_number(ranked.value):>22}{_number(chamfer):>18}"
+            click.echo(f"{row}  {ranked.entry.authors}")
+        if board.floor is not None:
+            chamfer = board.floor_value("chamfer_mm.mean")
+            click.echo(f"  {'—':>4}  {FLOOR_LABEL:<28}{_number(board.floor_value()):>22}{_number(chamfer):>18}")
+
+
+def _number(value: float | None) -> str:
+    return "—" if value is None else f"{value:.4f}"
 
 
 @leaderboard.command("render")

@@ -23,7 +23,16 @@ from softprop_data.commands.scheduling import scheduler_option
 __all__ = ["COMMANDS"]
 
 _BASELINES = ["knn", "rest"]  # softprop_data.baselines.BASELINES, known without importing the library
-_TABLE = ["hausdorff_mm", "chamfer_mm", "fscore@5mm", "fscore@10mm", "visible_hausdorff_mm", "legacy_deepsoro"]
+_TABLE = [
+    "hausdorff_mm",
+    "hd95_mm",
+    "chamfer_mm",
+    "fscore@5mm",
+    "fscore@10mm",
+    "visible_hausdorff_mm",
+    "visible_hd95_mm",
+    "legacy_deepsoro_m2",
+]
 
 
 @click.command("score")
@@ -76,15 +85,19 @@ def score(
         return
     scores = result.scores
     click.echo(f"{scores.method}: {scores.frames} frames of part {part}, {scores.metric_version}")
-    click.echo(f"  {'metric':<24}{'mean':>10}{'median':>10}{'max':>10}{'p95':>10}")
+    floor = scores.floor.metrics if scores.floor is not None else {}
+    click.echo(f"  {'metric':<30}{'mean':>10}{'median':>10}{'max':>10}{'p95':>10}{'floor mean':>12}")
     for name in _TABLE:
         if name in scores.metrics:
             stats = scores.metrics[name].overall
-            label = name + (" (legacy)" if name == "legacy_deepsoro" else "")
+            label = name + (" (legacy, m²)" if name == "legacy_deepsoro_m2" else "")
+            reference = f"{floor[name].overall['mean']:>12.3f}" if name in floor else f"{'-':>12}"
             click.echo(
-                f"  {label:<24}{stats['mean']:>10.3f}{stats['median']:>10.3f}{stats['max']:>10.3f}{stats['p95']:>10.3f}"
+                f"  {label:<30}{stats['mean']:>10.3f}{stats['median']:>10.3f}{stats['max']:>10.3f}"
+                f"{stats['p95']:>10.3f}{reference}"
             )
     click.echo(f"  relative error {scores.relative_error:.4f} (mean Hausdorff / body size)")
+    click.echo(f"  floor: {scores.floor_note}")
     click.echo(f"{result.output}: results.json, per_frame.csv, plots")
 
 

@@ -102,7 +102,10 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
 )
 @image_encoding_option("How hdf5 output stores internal images.")
 @click.option(
-    "--truth", is_flag=True, help="hdf5: also write OUTPUT.truth.h5 with full deformed surfaces and occlusion masks."
+    "--truth",
+    is_flag=True,
+    help="hdf5: also store, inside the dataset (format 1.1), each frame's noiseless deformed body "
+    "and each view's pixel classes (body / occluder / background).",
 )
 @overwrite_option()
 @json_option("Print what was written as a JSON object.")

@@ -6,11 +6,12 @@ from typing import Any
 
 import h5py
 import numpy as np
+import numpy.typing as npt
 
 from softprop_data.errors import RecordError
 from softprop_data.records.dataset import BodyPose, ExternalView, ViewCloud
 
-__all__ = ["BYTES", "POINTS_PER_CHUNK", "STRING", "Column", "PoseColumns", "ViewColumns"]
+__all__ = ["BYTES", "POINTS_PER_CHUNK", "STRING", "Column", "PoseColumns", "TruthColumns", "ViewColumns", "deflate"]
 
 SMALL_ROWS_PER_FLUSH = 256
 POINTS_PER_CHUNK = 32768
@@ -70,17 +71,18 @@ class Column:
         self._pending, self._pending_rows = [], 0
 
 
+def deflate(level: int) -> dict[str, Any]:
+    """The filters of every compressed column: deflate (gzip) at ``level``, with the shuffle filter."""
+    return {"compression": "gzip", "compression_opts": level, "shuffle": True}
+
+
 class ViewColumns:
-    """points/offsets/present (+ optional colors, visibility) of one view in one session."""
+    """points/offsets/present (+ optional colors, visibility, pixel_class) of one view in one session."""
 
     def __init__(self, session: h5py.Group, view: ExternalView, compression_level: int) -> None:
         self.view = view
         self._group = session.require_group("clouds").create_group(view.name)
-        self._compression: dict[str, Any] = {
-            "compression": "gzip",
-            "compression_opts": compression_level,
-            "shuffle": True,
-        }
+        self._compression = deflate(compression_level)
         self._points = Column(
             self._group,
             "points",
@@ -94,16 +96,23 @@ class ViewColumns:
         self._present = Column(self._group, "present", np.bool_)
         self._colors: Column | None = None
         self._visibility: Column | None = None
+        self._pixel_class: Column | None = None
         self._seen_present = False
         self._total = 0
 
+    @property
+    def has_pixel_class(self) -> bool:
+        """Whether the view stores pixel classes (a format 1.1 member)."""
+        return self._pixel_class is not None
+
     def check(self, cloud: ViewCloud | None, place: str) -> None:
-        """Colours and visibility are all-or-nothing over the present frames of a view."""
+        """Colours, visibility and pixel classes are all-or-nothing over the present frames of a view."""
         if cloud is None or not self._seen_present:
             return
         for what, given, column in (
             ("colors", cloud.colors, self._colors),
             ("visibility", cloud.visibility, self._visibility),
+            ("pixel_class", cloud.pixel_class, self._pixel_class),
         ):
             if (given is None) != (column is None):
                 raise RecordError(
@@ -122,15 +131,18 @@ class ViewColumns:
             self._colors.append(
                 cloud.colors if cloud is not None and cloud.colors is not None else np.zeros((0, 3), np.uint8)
             )
+        width, height = self.view.resolution
         if self._visibility is not None:
-            width, height = self.view.resolution
             mask = cloud.visibility if cloud is not None else None
             self._visibility.append((np.zeros((height, width), np.bool_) if mask is None else mask)[np.newaxis])
+        if self._pixel_class is not None:
+            classes = cloud.pixel_class if cloud is not None else None
+            self._pixel_class.append((np.zeros((height, width), np.uint8) if classes is None else classes)[np.newaxis])
         self._offsets.append(np.array([self._total], dtype=np.int64))
         self._present.append(np.array([cloud is not None]))
 
     def _create_optional(self, cloud: ViewCloud, frame_index: int) -> None:
-        """The first present frame decides whether the view stores colours and visibility."""
+        """The first present frame decides whether the view stores colours, visibility and pixel classes."""
         if cloud.colors is not None:
             self._colors = Column(
                 self._group,
@@ -141,23 +153,55 @@ class ViewColumns:
                 flush_rows=POINTS_PER_CHUNK,
                 **self._compression,
             )
-        if cloud.visibility is not None:
-            width, height = self.view.resolution
-            self._visibility = Column(
+        width, height = self.view.resolution
+        for name, given, dtype in (
+            ("visibility", cloud.visibility, np.bool_),
+            ("pixel_class", cloud.pixel_class, np.uint8),
+        ):
+            if given is None:
+                continue
+            column = Column(
                 self._group,
-                "visibility",
-                np.bool_,
+                name,
+                dtype,
                 (height, width),
                 chunk_rows=1,
                 flush_rows=1,
                 initial_rows=frame_index,
                 **self._compression,
             )
+            if name == "visibility":
+                self._visibility = column
+            else:
+                self._pixel_class = column
 
     def finish(self) -> None:
-        for column in (self._points, self._offsets, self._present, self._colors, self._visibility):
+        columns = (self._points, self._offsets, self._present, self._colors, self._visibility, self._pixel_class)
+        for column in columns:
             if column is not None:
                 column.flush()
+
+
+class TruthColumns:
+    """vertices/present of one session's truth (format 1.1): one frame per chunk, deflate like the clouds."""
+
+    def __init__(self, session: h5py.Group, source: str, vertices: int, compression_level: int) -> None:
+        group = session.create_group("truth")
+        group.attrs["source"] = source
+        self._shape = (vertices, 3)
+        self._vertices = Column(
+            group, "vertices", np.float32, self._shape, chunk_rows=1, flush_rows=1, **deflate(compression_level)
+        )
+        self._present = Column(group, "present", np.bool_)
+
+    @property
+    def columns(self) -> tuple[Column, ...]:
+        return (self._vertices, self._present)
+
+    def append(self, vertices: npt.NDArray[np.float32] | None) -> None:
+        """One frame's truth; None where it is held out (stored as zeros, ``present`` false)."""
+        self._vertices.append((np.zeros(self._shape, np.float32) if vertices is None else vertices)[np.newaxis])
+        self._present.append(np.array([vertices is not None]))
 
 
 class PoseColumns:

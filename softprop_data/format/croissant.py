@@ -2,9 +2,10 @@
 
 The card describes the one HDF5 file (a ``cr:FileObject`` with its sha256) and four record
 sets: ``sessions`` (inline data, so any Croissant reader can list them), ``frames``, ``images``
-and ``clouds``, whose fields name their HDF5 datasets in ``source.extract.column``. In those
-paths ``*`` stands for each session id of ``/sessions@order``; HDF5 is not a format Croissant
-readers load, so these record sets document the layout rather than make it loadable.
+and ``clouds`` (with the format 1.1 pixel classes where stored), and ``truth`` where the file
+carries the noiseless truth surface (format 1.1), whose fields name their HDF5 datasets in
+``source.extract.column``. In those paths ``*`` stands for each session id of ``/sessions@order``;
+HDF5 is not a format Croissant readers load, so these record sets document the layout rather than make it loadable.
 
 Licence, citation, url, description and version come, in this order, from what the caller
 passes, from root attributes of those names (``license``, ``citation``, ``url``,
@@ -152,6 +153,8 @@ def dataset_card(
         metadata = _metadata(dataset, given)
         schema_version = attribute_text(dataset.file.attrs.get("schema_version", ""))
         record_sets = [_sessions(dataset), _frames(dataset), _images(dataset), _clouds(dataset)]
+        if dataset.has_truth:
+            record_sets.append(_truth(dataset))
     file_object = {
         "@type": "cr:FileObject",
         "@id": FILE_ID,
@@ -448,3 +451,40 @@ def _view_fields(dataset: SoftPropDataset, view: str, base: str) -> Iterator[dic
             f"{view}: (F, {height}, {width}) mask of the depth pixels that saw the body.",
             base + "/visibility",
         )
+    if _stored_in_any(dataset, f"clouds/{view}/pixel_class"):
+        yield _field(
+            "clouds",
+            f"{view}/pixel_class",
+            "sc:Integer",
+            f"{view}: (F, {height}, {width}) uint8 class of each depth pixel: 0 background, 1 body, 2 occluder "
+            "(in front of the body), 3 unknown; 0 where the view is absent (format 1.1, schemas/README.md).",
+            base + "/pixel_class",
+        )
+
+
+def _truth(dataset: SoftPropDataset) -> dict[str, Any]:
+    count = 0 if dataset.body.rest_shape is None else len(dataset.body.rest_shape)
+    field_list = [
+        _frame_uid_field("truth"),
+        _field(
+            "truth",
+            "vertices",
+            "sc:Float",
+            f"(F, {count}, 3) float32 mm, body frame: the vertices of /body/rest_shape deformed in each frame, "
+            "triangles /body/rest_faces; 0 where present is false.",
+            "/sessions/*/truth/vertices",
+        ),
+        _field(
+            "truth",
+            "present",
+            "sc:Boolean",
+            "(F,) whether the frame's truth is in the file (false where it is held out with the test labels).",
+            "/sessions/*/truth/present",
+        ),
+    ]
+    return _record_set(
+        "truth",
+        "The noiseless deformed body surface of each frame (format 1.1), in the sessions that store it; "
+        "not part of the content fingerprint.",
+        field_list,
+    )

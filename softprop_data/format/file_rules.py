@@ -1,7 +1,8 @@
 """The rules of a softprop file that the format document cannot express.
 
 Member orders and names, the body's faces, intrinsics, and per session: dates, frame uids, cloud
-offsets, the visibility of absent views, encoded images, tag lists; last the fingerprint. ``validate``
+offsets, the visibility of absent views, encoded images, tag lists, the format 1.1 members
+(``rules_1_1``); last the fingerprint. ``validate``
 runs them after the document's structural checks and collects what they report.
 """
 
@@ -19,6 +20,7 @@ from softprop_data.format.checks import dtype_matches, focal_problem
 from softprop_data.format.fingerprint import fingerprint_of_file
 from softprop_data.format.hdf5 import attribute_text
 from softprop_data.format.imagecodec import decode_image
+from softprop_data.format.rules_1_1 import Rules11
 from softprop_data.format.safety import MAX_READ_BYTES, check_rows, read_whole
 from softprop_data.records.dataset import NAME_PATTERN, frame_uid
 
@@ -34,9 +36,10 @@ Report = Callable[[str, str], None]
 class FileRules:
     """Checks one open file against the rules outside the document, reporting each problem found."""
 
-    def __init__(self, where: str, report: Report) -> None:
+    def __init__(self, where: str, report: Report, version: tuple[int, int, int] = (1, 0, 0)) -> None:
         self.where = where
         self.report = report
+        self.rules_1_1 = Rules11(where, report, version)
 
     def check_members(self, file: h5py.File, names: dict[str, list[str]]) -> None:
         """Orders, body, intrinsics and every session; ``names`` are the members per placeholder."""
@@ -46,6 +49,7 @@ class FileRules:
             self._check_intrinsics(file, f"/cameras/{kind}/{camera}/intrinsics")
         for session in names["session"]:
             self._check_session(file, session, names)
+        self.rules_1_1.check_version()
 
     def _read(self, dataset: h5py.Dataset) -> np.ndarray[Any, Any]:
         return read_whole(dataset, self.where, DatasetError)
@@ -114,6 +118,8 @@ class FileRules:
         for view in names["view"]:
             self._check_offsets(file, f"{base}/clouds/{view}")
             self._check_absent_visibility(file, f"{base}/clouds/{view}")
+            self.rules_1_1.check_pixel_class(file, f"{base}/clouds/{view}")
+        self.rules_1_1.check_truth(file, base)
         tags = file.get(f"{base}/pose/tags_seen")
         if isinstance(tags, h5py.Dataset) and h5py.check_string_dtype(tags.dtype) and tags.ndim == 1:
             check_rows(tags, int(tags.shape[0]), self.where, DatasetError)

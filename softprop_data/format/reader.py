@@ -27,6 +27,7 @@ import numpy.typing as npt
 from softprop_data.errors import DatasetError, IncompleteDatasetError, SchemaError
 from softprop_data.format.checks import finite_problem, intrinsics_problem, positive_problem, rigid_problem
 from softprop_data.format.fingerprint import StoredImage
+from softprop_data.format.frame_blocks import PoseBlock, SessionReads, TruthBlock
 from softprop_data.format.hdf5 import (
     Members,
     MissingMember,
@@ -51,6 +52,7 @@ from softprop_data.records.dataset import (
     Registration,
     SessionInfo,
     ViewCloud,
+    frame_uid,
 )
 
 __all__ = ["FrameRef", "SoftPropDataset", "open_dataset"]
@@ -88,6 +90,7 @@ class SoftPropDataset:
                 f"{where}: /@complete is not set, so the writer did not finish; convert the source again"
             )
         self.check_header()
+        self._reads = SessionReads(path, self._members, frame_uid)
 
     # -- plumbing -------------------------------------------------------------------------
 
@@ -379,28 +382,63 @@ class SoftPropDataset:
 
     @reading
     def view_cloud(self, view: str, index: int) -> ViewCloud | None:
-        """The cloud with its optional colours and visibility mask, or None if absent."""
-        located = self._cloud_slice(view, index)
-        if located is None:
-            return None
-        base, rows = located
-        group = self._members.group(base)
-        local = self._locate(index)[1]
-        return ViewCloud(
-            points=self._finite_points(base, index, np.asarray(self._members.dataset(f"{base}/points")[rows])),
-            colors=np.asarray(self._members.dataset(f"{base}/colors")[rows]) if "colors" in group else None,
-            visibility=self._visibility(view, f"{base}/visibility", local) if "visibility" in group else None,
-        )
+        """The cloud with its optional colours, visibility mask and pixel classes, or None if absent.
 
-    def _visibility(self, view: str, path: str, local: int) -> npt.NDArray[np.bool_]:
-        dataset = self._members.dataset(path)
-        width, height = self.views[view].resolution
-        if dataset.ndim != 3 or dataset.shape[1:] != (height, width) or dataset.dtype != np.bool_:
-            raise SchemaError(
-                f"{self.path}: {path} is {dataset.dtype} {dataset.shape}, not (N, {height}, {width}) bool masks of "
-                f"view {view!r}; run softprop-data validate {self.path}"
-            )
-        return np.asarray(dataset[local])
+        Where only ``pixel_class`` is stored (format 1.1), ``visibility`` is ``pixel_class == BODY``.
+        """
+        if view not in self.views:
+            raise MissingMember(f"{self.path}: no view {view!r}; views are {list(self.views)}")
+        session_id, local = self._locate(index)
+        frames = self.session_frame_count(session_id)
+        return self._reads.view_clouds(session_id, self.views[view], frames, local, local + 1, True)[0]
+
+    @reading
+    def view_clouds(
+        self, view: str, session_id: str, start: int, stop: int, *, colors: bool = False
+    ) -> list[ViewCloud | None]:
+        """Frames ``start:stop`` (session-local) of one view, as ``view_cloud`` gives them, in bulk.
+
+        The points slice is read once and each mask slice once (in parts only where one read would be
+        over the reader's memory bound), with the checks of ``view_cloud``. Colours only if ``colors``.
+        """
+        if view not in self.views:
+            raise MissingMember(f"{self.path}: no view {view!r}; views are {list(self.views)}")
+        frames = self.session_frame_count(session_id)
+        return self._reads.view_clouds(session_id, self.views[view], frames, start, stop, colors)
+
+    @functools.cached_property
+    @reading
+    def has_truth(self) -> bool:
+        """Whether any session stores the noiseless truth surface (format 1.1 ``/sessions/{s}/truth``)."""
+        return any("truth" in self._members.group(f"/sessions/{session}") for session in self.sessions)
+
+    @reading
+    def truth_source(self, session_id: str) -> str | None:
+        """The session's ``truth@source`` (e.g. ``simulator``), or None where it stores no truth."""
+        group = self._members.group(f"/sessions/{session_id}")
+        return attribute_text(group["truth"].attrs.get("source", "")) if "truth" in group else None
+
+    @reading
+    def truth_block(self, session_id: str, start: int, stop: int) -> TruthBlock | None:
+        """Frames ``start:stop`` of a session's truth: vertices (n, R, 3) float32 mm and ``present`` (n,), or None."""
+        frames = self.session_frame_count(session_id)
+        return self._reads.truth_block(session_id, self.body, frames, start, stop)
+
+    def truth(self, index: int) -> npt.NDArray[np.float32] | None:
+        """Frame ``index``'s truth, the deformed /body/rest_shape vertices (R, 3), or None where not in the file."""
+        session_id, local = self._locate(index)
+        block = self.truth_block(session_id, local, local + 1)
+        return None if block is None or not bool(block[1][0]) else block[0][0]
+
+    @reading
+    def session_poses(self, session_id: str) -> PoseBlock | None:
+        """Every frame's T_world_body (F, 4, 4) and valid flag (F,), or None (the body frame is the rig frame)."""
+        return self._reads.session_poses(session_id, self.session_frame_count(session_id))
+
+    @reading
+    def cloud_members(self, session_id: str, view: str) -> frozenset[str]:
+        """The names stored under ``/sessions/{session_id}/clouds/{view}`` (points, ..., visibility, pixel_class)."""
+        return frozenset(self._members.group(f"/sessions/{session_id}/clouds/{view}"))
 
     @reading
     def pose(self, index: int) -> BodyPose | None:
@@ -437,6 +475,7 @@ class SoftPropDataset:
             images=self.images(index),
             clouds=clouds,
             pose=self.pose(index),
+            truth=self.truth(index),
         )
 
 

@@ -27,6 +27,7 @@ __all__ = [
     "load_schema",
     "parse_dimension",
     "parse_version",
+    "reading_schema",
     "schema_directory",
     "supported_version",
 ]
@@ -230,6 +231,16 @@ def load_schema(version: tuple[int, int, int] | None = None) -> FormatSchema:
         if known[:2] == version[:2]:
             return schema
     raise SchemaError(f"no format document for schema version {'.'.join(map(str, version))}")
+
+
+def reading_schema(version: tuple[int, int, int]) -> FormatSchema:
+    """The document a file of ``version`` is checked against: the newest of its major version.
+
+    Minor versions only add optional members, so the newest document of a major version describes
+    every file of that major version (a 1.0 file is checked against 1.1, which it satisfies).
+    """
+    same_major = [known for known in _load_all() if known[0] == version[0]]
+    return _load_all()[max(same_major)] if same_major else load_schema(version)
 
 
 def parse_dimension(symbol: str) -> tuple[str, int]:

@@ -9,9 +9,10 @@ from typing import TYPE_CHECKING, Any
 
 import h5py
 import numpy as np
+import numpy.typing as npt
 
 from softprop_data.errors import RecordError
-from softprop_data.format.columns import BYTES, STRING, Column, PoseColumns, ViewColumns
+from softprop_data.format.columns import BYTES, STRING, Column, PoseColumns, TruthColumns, ViewColumns
 from softprop_data.format.fingerprint import FingerprintHasher, StoredImage
 from softprop_data.format.imagecodec import decode_image, encode_image
 from softprop_data.format.record_checks import finite_array, rigid_matrix
@@ -20,6 +21,7 @@ from softprop_data.records.dataset import (
     Frame,
     Image,
     InternalCamera,
+    PixelClass,
     SessionInfo,
     ViewCloud,
     frame_uid,
@@ -61,6 +63,7 @@ class SessionWriter:
         self._images = {camera.name: self._image_column(camera) for camera in writer.cameras}
         self._clouds = {view.name: ViewColumns(group, view, writer.compression_level) for view in writer.views}
         self._pose: PoseColumns | None = None
+        self._truth: TruthColumns | None = None
 
     def set_metadata(self, metadata: Mapping[str, Any]) -> None:
         """Replace the session's metadata, e.g. with a report known only after its frames are written."""
@@ -105,8 +108,17 @@ class SessionWriter:
     def _place(self, uid: str) -> str:
         return f"{self._writer.where}: frame {uid}"
 
-    def append(self, frame: Frame) -> str:
-        """Check and write one frame; returns its uid."""
+    @property
+    def uses_format_1_1(self) -> bool:
+        """Whether the session stores a format 1.1 member (truth, or a view's pixel classes)."""
+        return self._truth is not None or any(columns.has_pixel_class for columns in self._clouds.values())
+
+    def append(self, frame: Frame, *, truth_held_out: bool = False) -> str:
+        """Check and write one frame; returns its uid.
+
+        ``truth_held_out`` marks a frame of a session with truth whose truth lives elsewhere (the labels
+        of ``export-public``): it is stored as zeros with ``truth/present`` false; ``frame.truth`` must be None.
+        """
         if self._closed:
             raise RecordError(f"{self._writer.where}: session {self.info.id!r} is closed; start a new session")
         uid = frame_uid(self.info.id, self.frame_count)
@@ -115,11 +127,21 @@ class SessionWriter:
         stored_images = self._prepare_images(frame.images, place)
         clouds = self._prepare_clouds(frame.clouds, place)
         self._check_pose(frame, place)
+        truth = self._check_truth(frame, truth_held_out, place)
         for view, columns in self._clouds.items():
             columns.check(clouds.get(view), place)
         # every check passed: only now does anything reach the file
         with self._writer.guard():
             self._write(uid, time_ns, frame, stored_images, clouds)
+            if truth is not None or truth_held_out:
+                if self._truth is None:
+                    self._truth = TruthColumns(
+                        self._group,
+                        self._writer.truth_source,
+                        len(truth if truth is not None else self._rest()),
+                        self._writer.compression_level,
+                    )
+                self._truth.append(truth)
         self._hasher.add_frame(
             uid,
             stored_images,
@@ -205,17 +227,60 @@ class SessionWriter:
                 colors = np.asarray(cloud.colors)
                 if colors.dtype != np.uint8 or colors.shape != points.shape:
                     raise RecordError(f"{place}: view {name!r} colors must be ({len(points)}, 3) uint8 RGB")
+            width, height = view.resolution
             visibility = None
             if cloud.visibility is not None:
                 visibility = np.asarray(cloud.visibility)
-                width, height = view.resolution
                 if visibility.dtype != np.bool_ or visibility.shape != (height, width):
                     raise RecordError(
                         f"{place}: view {name!r} visibility has shape {visibility.shape} and dtype "
                         f"{visibility.dtype}; give a ({height}, {width}) bool mask"
                     )
-            prepared[name] = ViewCloud(points.astype(np.float32), colors, visibility)
+            pixel_class = None
+            if cloud.pixel_class is not None:
+                pixel_class = np.asarray(cloud.pixel_class)
+                if pixel_class.dtype != np.uint8 or pixel_class.shape != (height, width):
+                    raise RecordError(
+                        f"{place}: view {name!r} pixel_class has shape {pixel_class.shape} and dtype "
+                        f"{pixel_class.dtype}; give a ({height}, {width}) uint8 mask of PixelClass values"
+                    )
+                if pixel_class.size and int(pixel_class.max()) > max(PixelClass):
+                    raise RecordError(
+                        f"{place}: view {name!r} pixel_class holds {int(pixel_class.max())}; give PixelClass values "
+                        "(0 background, 1 body, 2 occluder, 3 unknown)"
+                    )
+            prepared[name] = ViewCloud(points.astype(np.float32), colors, visibility, pixel_class)
         return prepared
+
+    def _rest(self) -> npt.NDArray[np.floating[Any]]:
+        return np.asarray(self._writer.body.rest_shape)
+
+    def _check_truth(self, frame: Frame, held_out: bool, place: str) -> npt.NDArray[np.float32] | None:
+        """The frame's truth, float32 (R, 3), checked: all frames of a session have truth (or are held out) or none."""
+        if held_out and frame.truth is not None:
+            raise RecordError(f"{place}: truth given for a frame marked held out; give one or the other")
+        given = frame.truth is not None or held_out
+        if self.frame_count > 0 and given != (self._truth is not None):
+            raise RecordError(
+                f"{place}: truth given in some frames of session {self.info.id!r} but not others; "
+                "give it in every frame of the session or in none"
+            )
+        if not given:
+            return None
+        body = self._writer.body
+        if body.rest_shape is None or body.rest_faces is None:
+            raise RecordError(
+                f"{place}: truth needs the body's mesh; give Body(rest_shape=..., rest_faces=...) whose vertices "
+                "the truth deforms"
+            )
+        if frame.truth is None:
+            return None
+        vertices = finite_array(
+            frame.truth, (len(body.rest_shape), 3), "truth (a row per /body/rest_shape vertex)", place
+        ).astype(np.float32)
+        if not np.all(np.isfinite(vertices)):
+            raise RecordError(f"{place}: truth holds values beyond float32; give vertices in mm")
+        return vertices
 
     def _check_pose(self, frame: Frame, place: str) -> None:
         if self.frame_count > 0 and (frame.pose is None) != (self._pose is None):
@@ -239,7 +304,13 @@ class SessionWriter:
             return
         if self.frame_count == 0:
             raise RecordError(f"{self._writer.where}: session {self.info.id!r} has no frames; write at least one")
-        columns = [self._time, self._uid, *self._images.values(), *(self._pose.columns if self._pose else ())]
+        columns = [
+            self._time,
+            self._uid,
+            *self._images.values(),
+            *(self._pose.columns if self._pose else ()),
+            *(self._truth.columns if self._truth else ()),
+        ]
         with self._writer.guard():
             for column in columns:
                 column.flush()

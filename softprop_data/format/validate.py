@@ -24,7 +24,14 @@ from softprop_data.format.checks import all_finite, dtype_matches, rigid_problem
 from softprop_data.format.file_rules import MEMBER_GROUPS, FileRules
 from softprop_data.format.hdf5 import attribute_list, attribute_text, open_hdf5
 from softprop_data.format.safety import read_whole
-from softprop_data.format.schema import AttributeSpec, FormatSchema, NodeSpec, load_schema, parse_dimension
+from softprop_data.format.schema import (
+    AttributeSpec,
+    FormatSchema,
+    NodeSpec,
+    load_schema,
+    parse_dimension,
+    reading_schema,
+)
 from softprop_data.format.versions import check_readable_version
 
 __all__ = ["Problem", "require_valid", "validate"]
@@ -107,13 +114,13 @@ class _Validator:
         except SoftPropError as error:
             self.report("/@schema_version", _without_file_prefix(error, self.where).removeprefix("/@schema_version "))
             return
-        self.schema = schema = load_schema(version)
+        self.schema = schema = reading_schema(version)  # the newest document of the file's major version
         names = self._member_names(file)
         structural_before = len(self.problems)
         for node in schema.nodes:
             for binding in self._bindings(node, names):
                 self._check_node(file, node, binding)
-        rules = FileRules(self.where, self.report)
+        rules = FileRules(self.where, self.report, version)
         rules.check_members(file, names)
         structurally_sound = len(self.problems) == structural_before
         if self.check_fingerprint and structurally_sound and "fingerprint" in file.attrs:

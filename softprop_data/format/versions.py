@@ -5,7 +5,13 @@ from __future__ import annotations
 from softprop_data.errors import SchemaError, VersionError
 from softprop_data.format.schema import parse_version, supported_version
 
-__all__ = ["check_readable_version", "version_text"]
+__all__ = ["BASE_VERSION", "MINOR_1_1_MEMBERS", "check_readable_version", "version_text"]
+
+BASE_VERSION = "1.0.0"
+"""What the writer stores as ``/@schema_version`` when a file uses no 1.1 member (so 1.0 files stay byte for byte)."""
+
+MINOR_1_1_MEMBERS = ("truth", "pixel_class")
+"""The member names format 1.1 added: ``/sessions/{s}/truth`` and ``/sessions/{s}/clouds/{view}/pixel_class``."""
 
 
 def version_text(version: tuple[int, int, int]) -> str:

@@ -32,6 +32,7 @@ from softprop_data.format.guarded_file import GuardedFile
 from softprop_data.format.record_checks import check_header, check_name, check_normalization
 from softprop_data.format.schema import load_schema
 from softprop_data.format.session_writer import SessionWriter
+from softprop_data.format.versions import BASE_VERSION
 from softprop_data.records.dataset import (
     Body,
     ExternalView,
@@ -71,6 +72,11 @@ class DatasetWriter:
     ...         for frame in frames:
     ...             session.append(frame)
 
+    Frames may carry format 1.1 members: ``Frame.truth`` (the noiseless surface, stored under
+    ``/sessions/{s}/truth`` with attribute ``source``, ``truth_source``: default the source kind) and
+    ``ViewCloud.pixel_class``. ``/@schema_version`` is decided when the writer finishes: ``1.0.0`` when
+    no 1.1 member was written (so such files are what 1.0 writers wrote), else the current version.
+
     ``image_encoding`` chooses how images are stored: ``raw`` (deflate-compressed pixels),
     ``png`` or ``jpeg``. Given arrays are encoded as needed; given ``EncodedImage`` bytes of the
     chosen encoding are stored as they are (after checking they decode to the camera's size).
@@ -92,6 +98,7 @@ class DatasetWriter:
         compression_level: int = 4,
         jpeg_quality: int = 95,
         overwrite: bool = False,
+        truth_source: str | None = None,
     ) -> None:
         self.path = Path(path)
         self.overwrite = overwrite
@@ -115,6 +122,8 @@ class DatasetWriter:
         self.image_encoding = image_encoding
         self.compression_level = compression_level
         self.jpeg_quality = jpeg_quality
+        self.truth_source = source.kind if truth_source is None else truth_source
+        self.uses_format_1_1 = False
         self._temporary = temporary_sibling(self.path)
         self._file: h5py.File | None = None
         self._device: GuardedFile | None = None
@@ -127,7 +136,7 @@ class DatasetWriter:
 
     def _write_header(self, root: h5py.File) -> None:
         root.attrs["schema"] = "softprop"
-        root.attrs["schema_version"] = self.schema.version
+        root.attrs["schema_version"] = BASE_VERSION  # raised in close() where a 1.1 member was written
         root.attrs["writer"] = f"softprop-data {_package_version()}"
         root.attrs["writer_version"] = _package_version()
         root.attrs["created_utc"] = creation_time().strftime("%Y-%m-%dT%H:%M:%S.%fZ")
@@ -260,6 +269,7 @@ class DatasetWriter:
         self._session_ids.append(session.info.id)
         self._root()["sessions"].attrs["order"] = np.array(self._session_ids, dtype=STRING)
         self.frame_count += session.frame_count
+        self.uses_format_1_1 = self.uses_format_1_1 or session.uses_format_1_1
 
     def close(self) -> Path:
         """Finish the file: fingerprint, ``complete`` flag last, then rename onto the destination."""
@@ -270,6 +280,8 @@ class DatasetWriter:
             self.abort()
             raise RecordError(f"{self.where}: no session was written; a dataset needs at least one frame")
         with self.guard():
+            if self.uses_format_1_1:
+                root.attrs["schema_version"] = self.schema.version
             root.attrs["fingerprint"] = self._hasher.hexdigest()
             root.flush()
             root.attrs["complete"] = True

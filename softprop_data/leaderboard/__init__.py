@@ -2,7 +2,9 @@
 
 ``submit`` scores predictions again (``softprop_data.scoring.score``) and stores the row;
 ``LeaderboardStore`` is the store and ``stored_entries`` (``read_store``) reads it whole, read-only;
-``boards`` ranks; ``write_board`` renders README.md, index.html and entries/*.json into a folder it
+``boards`` ranks, one board per dataset, split, part and metric version (``versions``: 1.0 entries
+keep their version and never share a board with 1.1 ones; a board with truth shows its floor row);
+``write_board`` renders README.md, index.html and entries/*.json into a folder it
 owns only those files of (``published``); ``import_entries`` rebuilds a
 store from those entries; ``export_public`` writes a dataset without its test clouds and the
 hidden labels apart.

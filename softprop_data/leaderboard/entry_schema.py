@@ -1,8 +1,9 @@
-"""The published entry's JSON Schema (``schemas/leaderboard-entry-1.0.json``), checked with ``jsonschema``.
+"""The published entry's JSON Schemas (``schemas/leaderboard-entry-1.0.json`` and ``-1.1.json``), with ``jsonschema``.
 
 Every entry is checked against it wherever one comes in: an ``entries/*.json`` file that
 ``leaderboard import`` reads, a row that ``show`` or ``render`` reads back from a store, and an
-entry before it is stored. A refusal names where the entry came from and the first field that
+entry before it is stored. Each entry is checked against the schema of its own format version
+(``versions.ENTRY_VERSIONS``). A refusal names where the entry came from and the first field that
 breaks the schema (``results.chamfer_mm``), on one line.
 """
 
@@ -15,19 +16,21 @@ from typing import Any
 from softprop_data.errors import SchemaError
 from softprop_data.format.schema import schema_directory
 from softprop_data.leaderboard.errors import EntryError
+from softprop_data.leaderboard.versions import ENTRY_VERSIONS
 from softprop_data.textio import load_json
 
 __all__ = ["ENTRY_SCHEMA_FILE", "FILE_REMEDY", "check_entry_document", "field_name"]
 
-ENTRY_SCHEMA_FILE = "leaderboard-entry-1.0.json"
+ENTRY_SCHEMA_FILE = ENTRY_VERSIONS["1.1.0"]
+"""The schema of the entries written now (1.0 entries are checked against ``ENTRY_VERSIONS["1.0.0"]``)."""
 _MESSAGE_LIMIT = 160
 
 
 @functools.cache
-def _validator() -> Any:
+def _validator(name: str) -> Any:
     import jsonschema
 
-    document = load_json(schema_directory() / ENTRY_SCHEMA_FILE, what="leaderboard entry schema", error=SchemaError)
+    document = load_json(schema_directory() / name, what="leaderboard entry schema", error=SchemaError)
     return jsonschema.Draft202012Validator(document)
 
 
@@ -47,17 +50,21 @@ def _shortened(message: str, instance: Any) -> str:
     return message
 
 
-FILE_REMEDY = f"fix it to match schemas/{ENTRY_SCHEMA_FILE} or render it again"
+FILE_REMEDY = "fix it to match schemas/{schema} or render it again"
+"""``{schema}`` becomes the schema file of the entry's version."""
 
 
-def check_entry_document(document: Any, where: str, remedy: str = FILE_REMEDY) -> None:
-    """Raise ``EntryError`` naming ``where`` and the field when ``document`` breaks the entry schema."""
+def check_entry_document(document: Any, where: str, remedy: str = FILE_REMEDY, version: str = "1.1.0") -> None:
+    """Raise ``EntryError`` naming ``where`` and the field when ``document`` breaks its version's entry schema."""
     from jsonschema.exceptions import best_match
 
-    error = best_match(_validator().iter_errors(document))
+    schema = ENTRY_VERSIONS[version]
+    error = best_match(_validator(schema).iter_errors(document))
     if error is None:
         return
     message = " ".join(_shortened(error.message, error.instance).split())
     if len(message) > _MESSAGE_LIMIT:
         message = message[:_MESSAGE_LIMIT] + "…"
-    raise EntryError(f"{where}: field {field_name(error.absolute_path)}: {message}; {remedy}")
+    raise EntryError(
+        f"{where}: field {field_name(error.absolute_path)}: {message}; {remedy.replace('{schema}', schema)}"
+    )

@@ -1,10 +1,12 @@
 """``export-public``: a dataset without the test clouds (``public.h5``) and those clouds apart (``labels.h5``).
 
 ``public.h5`` is a valid softprop file: every frame keeps its images and pose, the frames of the
-hidden part lose their clouds (points, colours and visibility masks). Its root attribute
-``full_fingerprint`` names the full dataset, which the split manifest and submissions cite.
-``labels.h5`` (``softprop_data.scoring.labels``) holds the hidden clouds, the full fingerprint and the
-occlusion masks; ``score --labels`` joins the two again, with the same results as the full file.
+hidden part lose their clouds (points, colours, visibility masks and pixel classes) and, where the
+dataset has truth (format 1.1), their truth (``truth/present`` false, zero vertices); the other
+frames keep their truth, which a model may train on. Its root attribute ``full_fingerprint`` names
+the full dataset, which the split manifest and submissions cite. ``labels.h5``
+(``softprop_data.scoring.labels``) holds the hidden clouds, masks, pixel classes and truth with the
+full fingerprint; ``score --labels`` joins the two again, with the same results as the full file.
 Both files are written under temporary names and renamed only once both are complete.
 """
 
@@ -12,7 +14,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from softprop_data._atomic import atomic_destination, refuse_existing, refuse_same_file
@@ -20,8 +22,8 @@ from softprop_data.format.public import PUBLIC_OF_ATTRIBUTE, mark_public
 from softprop_data.format.reader import SoftPropDataset, open_dataset
 from softprop_data.format.writer import DatasetWriter
 from softprop_data.leaderboard.errors import LeaderboardError
-from softprop_data.records.dataset import EncodedImage, Frame, Image, SourceInfo, ViewCloud
-from softprop_data.scoring.labels import LabelsHeader, write_labels
+from softprop_data.records.dataset import EncodedImage, Frame, Image, SessionInfo, SourceInfo, ViewCloud
+from softprop_data.scoring.labels import LabelledFrame, LabelsHeader, write_labels
 from softprop_data.splits import check_manifest, manifest_sha256, read_manifest
 
 __all__ = ["PublicExport", "export_public"]
@@ -49,20 +51,43 @@ def _images(dataset: SoftPropDataset, index: int) -> dict[str, Image]:
     return images
 
 
-def _clouds(dataset: SoftPropDataset, index: int) -> dict[str, ViewCloud]:
-    found = {view: dataset.view_cloud(view, index) for view in dataset.views}
-    return {view: cloud for view, cloud in found.items() if cloud is not None}
+def _clouds(dataset: SoftPropDataset, index: int, session: str) -> dict[str, ViewCloud]:
+    """The frame's clouds as stored: a visibility mask the reader derived from pixel classes is left out."""
+    clouds = {}
+    for view in dataset.views:
+        cloud = dataset.view_cloud(view, index)
+        if cloud is None:
+            continue
+        if cloud.pixel_class is not None and "visibility" not in dataset.cloud_members(session, view):
+            cloud = replace(cloud, visibility=None)
+        clouds[view] = cloud
+    return clouds
 
 
-def _frames(
-    dataset: SoftPropDataset, session: str, hidden: set[str], progress: Callable[[int], None] | None
-) -> Iterator[Frame]:
-    for index in dataset.session_range(session):
-        ref = dataset.frame_ref(index)
-        clouds = {} if ref.uid in hidden else _clouds(dataset, index)
-        yield Frame(ref.time_ns, _images(dataset, index), clouds, dataset.pose(index))
-        if progress is not None:
-            progress(1)
+def _write_session(
+    writer: DatasetWriter,
+    dataset: SoftPropDataset,
+    session: SessionInfo,
+    hidden: set[str],
+    progress: Callable[[int], None] | None,
+) -> None:
+    with_truth = dataset.truth_source(session.id) is not None
+    with writer.session(session) as output:
+        for index in dataset.session_range(session.id):
+            ref = dataset.frame_ref(index)
+            held = ref.uid in hidden
+            clouds = {} if held else _clouds(dataset, index, session.id)
+            truth = None if held or not with_truth else dataset.truth(index)
+            frame = Frame(ref.time_ns, _images(dataset, index), clouds, dataset.pose(index), truth=truth)
+            output.append(frame, truth_held_out=with_truth and truth is None)
+            if progress is not None:
+                progress(1)
+
+
+def _hidden_frames(dataset: SoftPropDataset, ordered: list[str]) -> Iterator[LabelledFrame]:
+    for uid in ordered:
+        index = dataset.index_of(uid)
+        yield uid, _clouds(dataset, index, dataset.frame_ref(index).session), dataset.truth(index)
 
 
 def _image_encoding(dataset: SoftPropDataset) -> str:
@@ -78,6 +103,7 @@ def _write_public(
     source = SourceInfo(
         str(dataset.attrs.get("source_kind", "other")), str(dataset.attrs.get("source_sha256", "")), name=dataset.name
     )
+    truth_sources = [dataset.truth_source(session) for session in dataset.sessions]
     writer = DatasetWriter(
         destination,
         body=dataset.body,
@@ -86,10 +112,11 @@ def _write_public(
         normalization=dataset.normalization,
         source=source,
         image_encoding=_image_encoding(dataset),  # type: ignore[arg-type]
+        truth_source=next((found for found in truth_sources if found is not None), None),
     )
     with writer:
         for session in dataset.sessions.values():
-            writer.write_session(session, _frames(dataset, session.id, hidden, progress))
+            _write_session(writer, dataset, session, hidden, progress)
     return writer.fingerprint
 
 
@@ -133,10 +160,12 @@ def export_public(
                 dataset.name, dataset.fingerprint, public_fingerprint, manifest.name, manifest_sha256(split_path), part
             )
             ordered = [uid for uid in dataset.frame_uids() if uid in hidden]
+            rest = dataset.body.rest_shape
             write_labels(
                 labels_temporary,
                 header,
                 dataset.views,
-                ((uid, _clouds(dataset, dataset.index_of(uid))) for uid in ordered),
+                _hidden_frames(dataset, ordered),
+                truth_vertices=len(rest) if dataset.has_truth and rest is not None else None,
             )
         return PublicExport(public_path, labels_path, len(hidden), dataset.fingerprint, public_fingerprint)

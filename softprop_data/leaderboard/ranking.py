@@ -1,10 +1,17 @@
-"""Boards and ranks: entries of one dataset and split, ordered by one metric with a fixed tie rule.
+"""Boards and ranks: entries of one dataset, split, part and metric version, ordered by one metric.
 
-A board is every entry of one dataset fingerprint and one split sha256. Entries are ranked by the
-chosen metric (``hausdorff_mm.mean`` unless told): lower first, except F-score, precision and
-recall, where higher is better. Values equal to 1e-6 (a nanometre in mm) tie; ties go to the lower
-mean Chamfer distance, then to the earlier submission (``submitted_utc``), then to the smaller
-submission sha256, so the order never depends on the store. Entries without the metric come last.
+A board is every entry of one dataset fingerprint, one split sha256, one part and one metric
+version: a ``softprop-metrics/1.0`` entry and a ``1.1`` one never share a board or a ranking.
+Entries are ranked by the chosen metric (``hausdorff_mm.mean`` unless told): lower first, except
+F-score, precision and recall, where higher is better. Values equal to 1e-6 (a nanometre in mm)
+tie; ties go to the lower mean Chamfer distance, then to the earlier submission
+(``submitted_utc``), then to the smaller submission sha256, so the order never depends on the
+store. Entries without the metric come last; a board none of whose entries has it (``hd95_mm`` on
+a 1.0 board) is not ranked and says the metric is not in its version.
+
+A board of a dataset with noiseless truth carries a floor row: the oracle at 10,000 points that
+``submit`` computed once for the board and stored with its entries (``Entry.board_floor``; the
+earliest-scored entry's row is the board's). It is shown beside the entries, never ranked.
 """
 
 from __future__ import annotations
@@ -16,8 +23,26 @@ from typing import Any
 
 from softprop_data.leaderboard.entries import Entry
 from softprop_data.leaderboard.errors import LeaderboardError
+from softprop_data.leaderboard.versions import (
+    FLOOR_LABEL,
+    LEGACY_LABEL,
+    NO_FLOOR_ROW,
+    NO_TRUTH,
+    is_legacy,
+    is_metric_name,
+    version_order,
+)
 
-__all__ = ["DEFAULT_METRIC", "Board", "Ranked", "boards", "higher_is_better", "metric_value", "rank"]
+__all__ = [
+    "DEFAULT_METRIC",
+    "Board",
+    "Ranked",
+    "board_floor",
+    "boards",
+    "higher_is_better",
+    "metric_value",
+    "rank",
+]
 
 DEFAULT_METRIC = "hausdorff_mm.mean"
 TIE_METRIC = "chamfer_mm.mean"
@@ -27,14 +52,14 @@ _DECIMALS = 6
 
 @dataclass(frozen=True)
 class Ranked:
-    rank: int
+    rank: int | None  # None on a board that cannot be ranked by the metric
     entry: Entry
     value: float | None
 
 
 @dataclass(frozen=True)
 class Board:
-    """Every entry of one dataset and split, ranked."""
+    """Every entry of one dataset, split, part and metric version, ranked; ``floor`` is its reference row."""
 
     dataset_name: str
     dataset_fingerprint: str
@@ -42,19 +67,70 @@ class Board:
     split_sha256: str
     metric: str
     ranked: list[Ranked]
+    part: str = "test"
+    metric_version: str = "softprop-metrics/1.0"
+    floor: Mapping[str, Any] | None = None  # the oracle's scores at 10,000 points (results.json's floor shape)
+    has_truth: bool = False
 
     @property
     def title(self) -> str:
-        return f"{self.dataset_name} / {self.split_name}"
+        part = "" if self.part == "test" else f" ({self.part})"
+        return f"{self.dataset_name} / {self.split_name}{part} · {self.metric_version}"
 
     @property
     def key(self) -> str:
-        """A short id that tells apart boards with the same names: fingerprint and split sha prefixes."""
-        return f"{self.dataset_fingerprint[:8]}-{self.split_sha256[:8]}"
+        """A short id that tells apart boards with the same names: fingerprint and split sha prefixes, version."""
+        return f"{self.dataset_fingerprint[:8]}-{self.split_sha256[:8]}-{self.part}-{self.metric_version}"
+
+    @property
+    def legacy(self) -> bool:
+        return is_legacy(self.metric_version)
+
+    @property
+    def version_label(self) -> str | None:
+        """What a 1.0 board's numbers mean (``versions.LEGACY_LABEL``); None for later versions."""
+        return LEGACY_LABEL if self.legacy else None
+
+    @property
+    def ranks_by_metric(self) -> bool:
+        """Whether any entry has the metric; a board where none has it is not ranked (see ``metric_note``)."""
+        return any(ranked.value is not None for ranked in self.ranked)
+
+    @property
+    def metric_note(self) -> str | None:
+        """Why the board is not ranked by the metric, or None."""
+        if self.ranks_by_metric:
+            return None
+        name = self.metric.split(".")[0]
+        return f"{name} is not in {self.metric_version}: this board is not ranked by {self.metric}"
+
+    @property
+    def floor_note(self) -> str | None:
+        """Why the board has no floor row, or None where it has one; a 1.0 board says so in its label."""
+        if self.floor is not None or self.legacy:
+            return None
+        return NO_FLOOR_ROW if self.has_truth else NO_TRUTH
+
+    def floor_value(self, metric: str | None = None) -> float | None:
+        """The floor row's value of ``metric`` (the board's unless told), None without a floor or that metric."""
+        return None if self.floor is None else metric_value(self.floor.get("metrics", {}), metric or self.metric)
+
+    @property
+    def scoring_fingerprints(self) -> list[str]:
+        """The distinct scoring fingerprints of the board's entries (one where all read the same data)."""
+        return sorted({r.entry.scoring_fingerprint for r in self.ranked if r.entry.scoring_fingerprint})
 
     def to_dicts(self) -> list[dict[str, Any]]:
-        """The ranked entries as JSON objects, best first, with their scores (``leaderboard show --json``)."""
+        """The ranked entries as JSON objects, best first, with their scores (``leaderboard show --json``).
+
+        The floor row is never one of them: each entry names its board's ``floor`` value instead.
+        """
         return [self._shown(ranked) for ranked in self.ranked]
+
+    def _floor_shown(self) -> dict[str, Any] | None:
+        if self.floor is None:
+            return None
+        return {"label": FLOOR_LABEL, "points": self.floor.get("points"), "value": self.floor_value()}
 
     def _shown(self, ranked: Ranked) -> dict[str, Any]:
         entry = ranked.entry
@@ -72,6 +148,12 @@ class Board:
             "scores": {**scores, "relative_error": entry.results.get("relative_error")},
             "runtime_ms_per_frame": entry.runtime_ms_per_frame,
             "metric_version": entry.metric_version,
+            "version_label": self.version_label,
+            "part": entry.part,
+            "metric_note": self.metric_note,
+            "floor": self._floor_shown(),
+            "floor_note": self.floor_note,
+            "scoring_fingerprint": entry.scoring_fingerprint,
             "package_version": entry.package_version,
             "submission_sha256": entry.submission_sha256,
             "submitted_utc": entry.submitted_utc,
@@ -113,10 +195,28 @@ def _sort_key(entry: Entry, value: float | None, metric: str) -> tuple[Any, ...]
 
 
 def rank(entries: Iterable[Entry], metric: str = DEFAULT_METRIC) -> list[Ranked]:
-    """Best first, by the module's rule; ranks are 1, 2, 3... with no shared places."""
+    """Best first, by the module's rule; ranks are 1, 2, 3... with no shared places.
+
+    Where no entry has the metric, none is ranked (rank None), in the tie rule's order.
+    """
     scored = [(entry, metric_value(entry.results, metric)) for entry in entries]
     scored.sort(key=lambda pair: _sort_key(pair[0], pair[1], metric))
-    return [Ranked(place, entry, value) for place, (entry, value) in enumerate(scored, start=1)]
+    ranked = any(value is not None for _, value in scored)
+    return [Ranked(place if ranked else None, entry, value) for place, (entry, value) in enumerate(scored, start=1)]
+
+
+def board_floor(entries: Iterable[Entry]) -> Mapping[str, Any] | None:
+    """The board's floor row: that of its earliest-scored entry carrying one (the store plays no part)."""
+    carrying = [entry for entry in entries if entry.board_floor is not None]
+    if not carrying:
+        return None
+    first = min(carrying, key=lambda entry: (entry.scored_utc, entry.submitted_utc, entry.submission_sha256))
+    return first.board_floor
+
+
+def _has_truth(entries: Sequence[Entry]) -> bool:
+    """Whether the board's dataset carries noiseless truth: a floor in some entry's results or a floor row."""
+    return any(entry.board_floor is not None or entry.results.get("floor") is not None for entry in entries)
 
 
 def _matches(entry: Entry, dataset: str | None, split: str | None) -> bool:
@@ -128,13 +228,16 @@ def _matches(entry: Entry, dataset: str | None, split: str | None) -> bool:
 def boards(
     entries: Iterable[Entry], metric: str = DEFAULT_METRIC, *, dataset: str | None = None, split: str | None = None
 ) -> list[Board]:
-    """One ranked board per dataset fingerprint and split sha256, sorted by dataset then split name.
+    """One ranked board per dataset fingerprint, split sha256, part and metric version.
 
-    ``dataset`` keeps entries whose dataset name equals it or whose fingerprint starts with it;
-    ``split`` likewise with the split name or sha256.
+    Boards of the newest metric version come first, then by dataset, split and part. ``dataset``
+    keeps entries whose dataset name equals it or whose fingerprint starts with it; ``split``
+    likewise with the split name or sha256. A metric that no chosen entry has is refused, unless it
+    is a metric of some version (``hd95_mm.mean`` on 1.0 entries): then its boards say it is not in theirs.
     """
     chosen = [entry for entry in entries if _matches(entry, dataset, split)]
-    if chosen and all(metric_value(entry.results, metric) is None for entry in chosen):
+    missing = all(metric_value(entry.results, metric) is None for entry in chosen)
+    if chosen and missing and not is_metric_name(metric):
         names = sorted(
             key for key, value in chosen[0].results.items() if isinstance(value, Mapping) and "mean" in value
         )
@@ -142,9 +245,9 @@ def boards(
             f"metric {metric!r} is in no entry; give NAME.STATISTIC, e.g. {DEFAULT_METRIC}, with NAME one of "
             f"{', '.join(names)} and STATISTIC mean, median, max, p90, p95 or p99"
         )
-    grouped: dict[tuple[str, str], list[Entry]] = {}
+    grouped: dict[tuple[str, str, str, str], list[Entry]] = {}
     for entry in chosen:
-        grouped.setdefault((entry.dataset_fingerprint, entry.split_sha256), []).append(entry)
+        grouped.setdefault(entry.board_key, []).append(entry)
     made = [
         Board(
             members[0].dataset_name,
@@ -153,7 +256,20 @@ def boards(
             split_sha,
             metric,
             rank(members, metric),
+            part=part,
+            metric_version=version,
+            floor=None if is_legacy(version) else board_floor(members),
+            has_truth=not is_legacy(version) and _has_truth(members),
         )
-        for (fingerprint, split_sha), members in grouped.items()
+        for (fingerprint, split_sha, part, version), members in grouped.items()
     ]
-    return sorted(made, key=lambda board: (board.dataset_name, board.split_name, board.key))
+    return sorted(
+        made,
+        key=lambda board: (
+            tuple(-number for number in version_order(board.metric_version)),
+            board.dataset_name,
+            board.split_name,
+            board.part,
+            board.key,
+        ),
+    )

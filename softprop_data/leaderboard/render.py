@@ -1,7 +1,10 @@
 """``leaderboard render``: README.md, a self-contained index.html and one entries/*.json per entry.
 
 The page needs nothing from outside it (no CDN, no image file): inline CSS, a few lines of
-script for the tabs and the sortable columns, and inline SVG bar charts. Every string a submitter
+script for the tabs and the sortable columns, and inline SVG bar charts. Boards come newest
+metric version first; a 1.0 board is labelled (``versions.LEGACY_LABEL``); a board's floor row
+("floor (oracle, not ranked)") sits below its entries, outside the ranking (the page's ``tfoot``,
+which sorting leaves alone), or the board says why it has none. Every string a submitter
 chose (method, authors, description, hardware) is escaped, in the page and in the Markdown.
 The output is a function of the entries alone, with no timestamp, so re-rendering an unchanged
 store changes no file. Each file is written under a temporary name and renamed into place, and
@@ -20,7 +23,8 @@ from pathlib import Path
 from softprop_data._atomic import output_error
 from softprop_data.leaderboard.entries import Entry
 from softprop_data.leaderboard.published import ENTRIES, claim_folder, write_entries, write_manifest, write_page
-from softprop_data.leaderboard.ranking import DEFAULT_METRIC, Board, boards, higher_is_better, metric_value
+from softprop_data.leaderboard.ranking import DEFAULT_METRIC, Board, Ranked, boards, higher_is_better, metric_value
+from softprop_data.leaderboard.versions import FLOOR_LABEL
 
 __all__ = ["INTRO", "render_html", "render_markdown", "write_board"]
 
@@ -32,7 +36,10 @@ INTRO = (
     "reviewable file per entry (`softprop-data leaderboard import entries/` rebuilds the store from them), "
     "`index.html` shows the same boards as one self-contained page, and "
     "`softprop-data leaderboard render -o leaderboard/` regenerates all three; the working store, "
-    "`leaderboard.sqlite`, stays out of git. Ranking and ties: docs/leaderboard.md."
+    "`leaderboard.sqlite`, stays out of git. Boards never mix metric versions (the newest come first, "
+    "softprop-metrics/1.0 boards are labelled as such); where the dataset carries noiseless truth, each board "
+    "shows its noise floor, the oracle at 10,000 points, as a row that is never ranked. "
+    "Ranking and ties: docs/leaderboard.md."
 )
 
 
@@ -52,6 +59,7 @@ _COLUMNS = (
     _Column("Visible Hausdorff mean (mm)", "visible_hausdorff_mm.mean"),
     _Column("Runtime (ms/frame)", "runtime", 2),
 )
+_HD95 = _Column("HD95 mean (mm)", "hd95_mm.mean")  # softprop-metrics/1.1 on
 _SESSION_METRICS = (
     ("Hausdorff mean (mm)", "hausdorff_mm", "mean"),
     ("Hausdorff median (mm)", "hausdorff_mm", "median"),
@@ -61,10 +69,12 @@ _SESSION_METRICS = (
 )
 
 
-def _columns(metric: str) -> list[_Column]:
+def _columns(board: Board) -> list[_Column]:
     columns = list(_COLUMNS)
-    if metric not in {column.metric for column in columns}:
-        columns.insert(0, _Column(metric, metric))
+    if not board.legacy:
+        columns.insert(columns.index(_COLUMNS[3]), _HD95)
+    if board.metric not in {column.metric for column in columns}:
+        columns.insert(0, _Column(board.metric, board.metric))
     return columns
 
 
@@ -72,6 +82,27 @@ def _value(entry: Entry, column: _Column) -> float | None:
     if column.metric == "runtime":
         return entry.runtime_ms_per_frame
     return None if column.metric is None else metric_value(entry.results, column.metric)
+
+
+def _floor_value(board: Board, column: _Column) -> float | None:
+    return None if column.metric in (None, "runtime") else board.floor_value(column.metric)
+
+
+def _rank(ranked: Ranked) -> str:
+    return "—" if ranked.rank is None else str(ranked.rank)
+
+
+def _notes(board: Board) -> list[str]:
+    """What the reader must know about the board's numbers: its version's label, no metric, no floor."""
+    return [note for note in (board.version_label, board.metric_note, board.floor_note) if note]
+
+
+def _fingerprints(board: Board, code: tuple[str, str] = ("", "")) -> str:
+    """The board's scoring fingerprint (schema-checked hex), or that its entries read different data."""
+    found = [f"{code[0]}{sha[:16]}…{code[1]}" for sha in board.scoring_fingerprints]
+    if len(found) > 1:
+        return f", scoring fingerprints differ ({', '.join(found)}): its entries were scored on different data"
+    return f", scoring fingerprint {found[0]}" if found else ""
 
 
 def _number(value: float | None, digits: int) -> str:
@@ -93,13 +124,14 @@ def _md(text: str) -> str:
 
 
 def _markdown_board(board: Board) -> list[str]:
-    columns = _columns(board.metric)
+    columns = _columns(board)
     lines = [
         f"## {_md(board.title)}",
         "",
-        f"Dataset `{board.dataset_fingerprint[:16]}…`, split sha256 `{board.split_sha256[:16]}…`, "
-        f"ranked by `{board.metric}` ({_direction(board.metric)}).",
+        f"Dataset `{board.dataset_fingerprint[:16]}…`, split sha256 `{board.split_sha256[:16]}…`"
+        f"{_fingerprints(board, ('`', '`'))}, ranked by `{board.metric}` ({_direction(board.metric)}).",
         "",
+        *(f"**{_md(note)}**\n" for note in _notes(board)),
         "| rank | method | authors | " + " | ".join(column.label for column in columns) + " | metric version |",
         "|---:|---|---|" + "---:|" * len(columns) + "---|",
     ]
@@ -107,10 +139,13 @@ def _markdown_board(board: Board) -> list[str]:
         entry = ranked.entry
         cells = [_number(_value(entry, column), column.digits) for column in columns]
         lines.append(
-            f"| {ranked.rank} | {_md(entry.method)} | {_md(entry.authors) or '—'} | "
+            f"| {_rank(ranked)} | {_md(entry.method)} | {_md(entry.authors) or '—'} | "
             + " | ".join(cells)
             + f" | {_md(entry.metric_version)} |"
         )
+    if board.floor is not None:
+        cells = [_number(_floor_value(board, column), column.digits) for column in columns]
+        lines.append(f"| — | *{FLOOR_LABEL}* | — | " + " | ".join(cells) + f" | {_md(board.metric_version)} |")
     return [*lines, ""]
 
 
@@ -149,6 +184,10 @@ svg.chart rect.bar { fill: #4477aa; }
 svg.chart circle.median { fill: #fff; stroke: #222; stroke-width: 1.5; }
 svg.chart line.p95 { stroke: #cc3311; stroke-width: 3; }
 svg.chart line.axis { stroke: #999; }
+svg.chart line.floor { stroke: #228833; stroke-width: 2; stroke-dasharray: 4 3; }
+tfoot tr.floor td { font-style: italic; color: #555; border-top: 2px solid #aaa; }
+tfoot tr.floor td.text { white-space: nowrap; }
+p.note { font-weight: bold; }
 details { margin: .3rem 0; }
 summary { cursor: pointer; }
 """
@@ -202,8 +241,17 @@ def _header_cell(label: str, numeric: bool, sort: str | None = None) -> str:
     return f'<th scope="col"{kind}{sorted_by}><button type="button">{_h(label)}</button></th>'
 
 
+def _floor_row(board: Board, columns: Sequence[_Column]) -> str:
+    """The floor as a footer row: outside the ranked rows, so sorting never moves it among them."""
+    if board.floor is None:
+        return ""
+    cells = ['<td data-value="">—</td>', f'<td class="text">{_h(FLOOR_LABEL)}</td>', '<td class="text">—</td>']
+    cells += [f"<td>{_number(_floor_value(board, column), column.digits)}</td>" for column in columns]
+    return f'<tfoot><tr class="floor">{"".join(cells)}</tr></tfoot>'
+
+
 def _ranking_table(board: Board, index: int) -> str:
-    columns = _columns(board.metric)
+    columns = _columns(board)
     headers = [
         _header_cell("Rank", True, "ascending"),
         _header_cell("Method", False),
@@ -214,7 +262,7 @@ def _ranking_table(board: Board, index: int) -> str:
     for ranked in board.ranked:
         entry = ranked.entry
         cells = [
-            f'<td data-value="{ranked.rank}">{ranked.rank}</td>',
+            f'<td data-value="{"" if ranked.rank is None else ranked.rank}">{_rank(ranked)}</td>',
             f'<td class="text method" data-value="{_h(entry.method)}">{_h(entry.method)}</td>',
             f'<td class="text" data-value="{_h(entry.authors)}">{_h(entry.authors)}</td>',
         ]
@@ -225,7 +273,7 @@ def _ranking_table(board: Board, index: int) -> str:
         rows.append(f'<tr class="entry">{"".join(cells)}</tr>')
     return (
         f'<table class="ranking" id="ranking-{index}"><thead><tr>{"".join(headers)}</tr></thead>'
-        f"<tbody>{''.join(rows)}</tbody></table>"
+        f"<tbody>{''.join(rows)}</tbody>{_floor_row(board, columns)}</table>"
     )
 
 
@@ -245,7 +293,8 @@ def _chart(board: Board) -> str:
     """Bars of mean Hausdorff in rank order, a circle at the median and a red tick at the p95."""
     label_width, plot_width, row, top = 190, 440, 26, 10
     stats = [(ranked, *_hausdorff(ranked.entry)) for ranked in board.ranked]
-    limit = max([max(mean, median, p95) for _, mean, median, p95 in stats] + [1e-9]) * 1.1
+    floor = board.floor_value("hausdorff_mm.mean")
+    limit = max([max(mean, median, p95) for _, mean, median, p95 in stats] + [floor or 0.0, 1e-9]) * 1.1
     scale = plot_width / limit
     height = top + row * len(stats) + 34
     parts = [
@@ -257,7 +306,7 @@ def _chart(board: Board) -> str:
         y = top + row * position
         name = ranked.entry.method if len(ranked.entry.method) <= 20 else ranked.entry.method[:19] + "…"
         parts += [
-            f'<text x="{label_width - 8}" y="{y + 15}" text-anchor="end">{ranked.rank}. {_h(name)}</text>',
+            f'<text x="{label_width - 8}" y="{y + 15}" text-anchor="end">{_rank(ranked)}. {_h(name)}</text>',
             f'<rect class="bar" x="{label_width}" y="{y + 3}" width="{mean * scale:.1f}" height="16">'
             f"<title>{_h(ranked.entry.method)}: mean {mean:.3f} mm, median {median:.3f} mm, p95 {p95:.3f} mm"
             "</title></rect>",
@@ -267,6 +316,12 @@ def _chart(board: Board) -> str:
         ]
     axis_y = top + row * len(stats) + 4
     parts.append(f'<line class="axis" x1="{label_width}" x2="{label_width + plot_width}" y1="{axis_y}" y2="{axis_y}"/>')
+    if floor is not None:
+        x = label_width + floor * scale
+        parts.append(
+            f'<line class="floor" x1="{x:.1f}" x2="{x:.1f}" y1="{top}" y2="{axis_y}"><title>{_h(FLOOR_LABEL)}: '
+            f"mean {floor:.3f} mm</title></line>"
+        )
     for tick in _ticks(limit / 1.1):
         parts.append(
             f'<text x="{label_width + tick * scale:.1f}" y="{axis_y + 16}" text-anchor="middle">{tick:.2f}</text>'
@@ -301,21 +356,24 @@ def _breakdowns(board: Board) -> str:
             f"hardware {_h(entry.hardware) or '—'}, submitted {_h(entry.submitted_utc)}</p>",
         ]
         parts.append(
-            f'<details class="breakdown"><summary>{ranked.rank}. {_h(entry.method)}</summary>'
+            f'<details class="breakdown"><summary>{_rank(ranked)}. {_h(entry.method)}</summary>'
             f"{''.join(about)}{_session_table(entry)}</details>"
         )
     return "".join(parts)
 
 
 def _section(board: Board, index: int) -> str:
+    notes = "".join(f'<p class="note">{_h(note)}</p>' for note in _notes(board))
+    floor = " The dashed green line is the floor (oracle, not ranked)." if board.floor is not None else ""
     return (
         f'<section class="board" id="board-{index}" data-board="{index}" aria-label="{_h(board.title)}">'
         f"<h2>{_h(board.title)}</h2>"
         f'<p class="meta">dataset fingerprint <code>{_h(board.dataset_fingerprint)}</code>, split sha256 '
-        f"<code>{_h(board.split_sha256)}</code>; ranked by <code>{_h(board.metric)}</code> "
-        f"({_direction(board.metric)}); click a column header to sort.</p>"
+        f"<code>{_h(board.split_sha256)}</code>{_fingerprints(board, ('<code>', '</code>'))}; "
+        f"ranked by <code>{_h(board.metric)}</code> "
+        f"({_direction(board.metric)}); click a column header to sort.</p>{notes}"
         f"{_ranking_table(board, index)}<figure>{_chart(board)}<figcaption>Mean Hausdorff per method (bars), "
-        "median (circles) and p95 (red ticks).</figcaption></figure>"
+        f"median (circles) and p95 (red ticks).{floor}</figcaption></figure>"
         f"{_breakdowns(board)}</section>"
     )
 

@@ -11,7 +11,9 @@ would leave ``-wal`` and ``-shm`` files behind) and as the fallback where ``mode
 (a WAL store on read-only media). Reading never creates, fills, migrates or switches a file to WAL,
 so an empty file or a foreign SQLite file is refused byte-identical. A writer checks that a file is
 a store before it switches it to WAL, and removes a store file it created if it then fails.
-Every entry read back is checked against the entry schema (``Entry.from_dict``).
+Every entry read back is checked against its version's entry schema (``Entry.from_dict``).
+The tables and their migrations are ``store_schema``'s; a writer migrates an older store, a reader
+reads it as it is (a store before version 3 holds 1.0 entries only, without the floor columns).
 """
 
 from __future__ import annotations
@@ -28,8 +30,11 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, TypeVar
 
-from softprop_data.leaderboard.entries import ENTRY_FORMAT, ENTRY_VERSION, TEXT_FIELDS, Entry
+from softprop_data.leaderboard.entries import ENTRY_FORMAT, Entry, EntryIdentity
 from softprop_data.leaderboard.errors import EntryError, LeaderboardError, StoreBusyError, StoreVersionError
+from softprop_data.leaderboard.store_schema import COLUMNS, FLOOR_COLUMNS, FLOOR_SCHEMA_VERSION, MIGRATIONS
+from softprop_data.leaderboard.store_schema import SCHEMA_VERSION as SCHEMA_VERSION
+from softprop_data.leaderboard.versions import entry_version, is_legacy
 from softprop_data.textio import dumps_strict, parse_json_text
 
 __all__ = [
@@ -47,43 +52,7 @@ DEFAULT_STORE = Path("leaderboard") / "leaderboard.sqlite"
 
 _T = TypeVar("_T")
 
-_MIGRATIONS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
-    (
-        1,
-        "entries: one row per scored submission",
-        (
-            """CREATE TABLE entries (
-                id INTEGER PRIMARY KEY,
-                method TEXT NOT NULL,
-                authors TEXT NOT NULL,
-                description TEXT NOT NULL,
-                submission_sha256 TEXT NOT NULL,
-                dataset_name TEXT NOT NULL,
-                dataset_fingerprint TEXT NOT NULL,
-                split_name TEXT NOT NULL,
-                split_sha256 TEXT NOT NULL,
-                part TEXT NOT NULL,
-                metric_version TEXT NOT NULL,
-                package_version TEXT NOT NULL,
-                results_json TEXT NOT NULL,
-                per_session_json TEXT NOT NULL,
-                runtime_ms_per_frame REAL,
-                hardware TEXT NOT NULL,
-                submitted_utc TEXT NOT NULL,
-                scored_utc TEXT NOT NULL,
-                UNIQUE (submission_sha256, dataset_fingerprint, split_sha256)
-            )""",
-        ),
-    ),
-    (
-        2,
-        "entries_board: an index for one dataset and split's board",
-        ("CREATE INDEX entries_board ON entries (dataset_fingerprint, split_sha256)",),
-    ),
-)
-SCHEMA_VERSION = _MIGRATIONS[-1][0]
 _ROW_REMEDY = "rebuild the store from the published entries/ with softprop-data leaderboard import --replace"
-_COLUMNS = (*TEXT_FIELDS, "runtime_ms_per_frame")
 
 
 @dataclass(frozen=True)
@@ -203,6 +172,7 @@ class LeaderboardStore:
         self._connection = self._connect(busy_timeout_s)
         try:
             self._retrying(self._check_readable if read_only else self._prepare)
+            self._opened_version = self._retrying(lambda: self._version(self._connection))
         except BaseException:
             self._connection.close()
             if created and _is_empty(self.path):  # nothing was committed to the file this process made
@@ -289,7 +259,7 @@ class LeaderboardStore:
     def _migrate(self) -> None:
         with self._transaction() as connection:
             version = self._version(connection, create=True)  # again, under the lock: another process may have won
-            for number, description, statements in _MIGRATIONS:
+            for number, description, statements in MIGRATIONS:
                 if number <= version:
                     continue
                 for statement in statements:
@@ -332,13 +302,24 @@ class LeaderboardStore:
     # -- entries --------------------------------------------------------------------------
 
     def _rows(self, where: str = "", parameters: Sequence[str] = ()) -> list[Sequence[Any]]:
-        query = f"SELECT id, results_json, {', '.join(_COLUMNS)} FROM entries {where} ORDER BY id"
+        # a store older than version 3, opened read-only, has no floor columns: it holds 1.0 entries only
+        floors = FLOOR_COLUMNS if self._opened_version >= FLOOR_SCHEMA_VERSION else ("NULL",) * len(FLOOR_COLUMNS)
+        query = f"SELECT id, results_json, {', '.join((*COLUMNS, *floors))} FROM entries {where} ORDER BY id"
         return self._retrying(lambda: self._connection.execute(query, parameters).fetchall())
 
-    def find(self, identity: tuple[str, str, str]) -> tuple[int, Entry] | None:
-        """The stored entry of (submission sha256, dataset fingerprint, split sha256), if any."""
-        rows = self._rows("WHERE submission_sha256 = ? AND dataset_fingerprint = ? AND split_sha256 = ?", identity)
+    def find(self, identity: EntryIdentity) -> tuple[int, Entry] | None:
+        """The stored entry of (submission sha256, dataset fingerprint, split sha256, part, metric version)."""
+        rows = self._rows(
+            "WHERE submission_sha256 = ? AND dataset_fingerprint = ? AND split_sha256 = ? AND part = ? "
+            "AND metric_version = ?",
+            identity,
+        )
         return _entry_from_row(rows[0], self.path) if rows else None
+
+    def board(self, key: tuple[str, str, str, str]) -> list[Entry]:
+        """Every entry on the board (dataset fingerprint, split sha256, part, metric version), oldest first."""
+        where = "WHERE dataset_fingerprint = ? AND split_sha256 = ? AND part = ? AND metric_version = ?"
+        return [_entry_from_row(row, self.path)[1] for row in self._rows(where, key)]
 
     def add(self, entry: Entry) -> AddResult:
         """Store ``entry`` in one transaction; a submission already on the board is not added twice."""
@@ -404,27 +385,36 @@ def read_store(path: str | os.PathLike[str] = DEFAULT_STORE) -> StoredEntries:
 
 
 def _values(entry: Entry) -> Sequence[Any]:
-    return [getattr(entry, column) for column in _COLUMNS]
+    floor = None if entry.board_floor is None else dumps_strict(entry.board_floor, sort_keys=True)
+    return [*(getattr(entry, column) for column in COLUMNS), entry.scoring_fingerprint, floor]
 
 
 def _insert(connection: sqlite3.Connection, entry: Entry) -> int | None:
-    """The new row's id, or None where that submission is already stored."""
+    """The new row's id, or None where that submission is already on that board."""
+    names = (*COLUMNS, *FLOOR_COLUMNS, "results_json", "per_session_json")
     cursor = connection.execute(
-        f"INSERT INTO entries ({', '.join(_COLUMNS)}, results_json, per_session_json) "
-        f"VALUES ({', '.join('?' * (len(_COLUMNS) + 2))}) "
-        "ON CONFLICT (submission_sha256, dataset_fingerprint, split_sha256) DO NOTHING",
+        f"INSERT INTO entries ({', '.join(names)}) VALUES ({', '.join('?' * len(names))}) "
+        "ON CONFLICT (submission_sha256, dataset_fingerprint, split_sha256, part, metric_version) DO NOTHING",
         (*_values(entry), dumps_strict(entry.results, sort_keys=True), dumps_strict(entry.per_session)),
     )
     return cursor.lastrowid if cursor.rowcount == 1 else None
 
 
 def _entry_from_row(row: Sequence[Any], store: Path) -> tuple[int, Entry]:
-    """The row as an entry, checked against the entry schema; ``EntryError`` names the store, row and method."""
+    """The row as an entry, checked against its version's entry schema; ``EntryError`` names the store, row, method."""
     entry_id, results_json, *values = row
-    fields = dict(zip(_COLUMNS, values, strict=True))
+    fields = dict(zip((*COLUMNS, *FLOOR_COLUMNS), values, strict=True))
     where = f"{store}: entry {entry_id} ({str(fields.get('method'))[:40]!r})"
-    if not isinstance(results_json, str):
-        raise EntryError(f"{where}: results_json is not text; {_ROW_REMEDY}")
-    results = parse_json_text(results_json, source=where, what="results_json", error=EntryError)
-    document = {"format": ENTRY_FORMAT, "version": ENTRY_VERSION, **fields, "results": results}
-    return int(entry_id), Entry.from_dict(document, where, _ROW_REMEDY)
+    results = _json_column(results_json, "results_json", where)
+    scoring, floor_json = fields.pop("scoring_fingerprint"), fields.pop("board_floor_json")
+    document = {"format": ENTRY_FORMAT, "version": entry_version(str(fields["metric_version"])), **fields}
+    if not is_legacy(str(fields["metric_version"])):
+        floor = None if floor_json is None else _json_column(floor_json, "board_floor_json", where)
+        document.update(scoring_fingerprint=scoring, board_floor=floor)
+    return int(entry_id), Entry.from_dict({**document, "results": results}, where, _ROW_REMEDY)
+
+
+def _json_column(text: Any, column: str, where: str) -> Any:
+    if not isinstance(text, str):
+        raise EntryError(f"{where}: {column} is not text; {_ROW_REMEDY}")
+    return parse_json_text(text, source=where, what=column, error=EntryError)

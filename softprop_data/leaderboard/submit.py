@@ -1,24 +1,31 @@
 """``leaderboard submit`` and ``import``: score the predictions again, then store the row.
 
 Nothing a submitter claims is trusted: every score comes from ``score_submission`` run here on
-the submitted clouds. A submission already on the board (same sha256, dataset and split) is
-found before scoring and reported, never stored twice.
+the submitted clouds. A submission already on the board (same sha256, dataset, split, part and
+metric version) is found before scoring and reported, never stored twice.
+
+On a board whose dataset carries noiseless truth (its results have a ``floor``), the first entry's
+submit also scores the oracle at 10,000 points (``scoring.score_floor``); that floor row is stored
+with the entry (``Entry.board_floor``) and every later entry of the board carries the same row.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
-from softprop_data.leaderboard.entries import Entry, read_entry_file
+from softprop_data.leaderboard.entries import Entry, EntryIdentity, read_entry_file
 from softprop_data.leaderboard.errors import EntryError, LeaderboardError
+from softprop_data.leaderboard.ranking import board_floor
 from softprop_data.leaderboard.store import DEFAULT_STORE, AddResult, LeaderboardStore
+from softprop_data.leaderboard.versions import FLOOR_POINTS, RESCORE, is_legacy
 
 if TYPE_CHECKING:
     from softprop_data.scoring.results import ScoreResults
@@ -30,6 +37,13 @@ PathLike = str | os.PathLike[str]
 
 def _now() -> str:
     return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def _metric_version() -> str:
+    """The metric version ``score`` scores with now: a submission's entry under it is found before scoring."""
+    from softprop_data.metrics import METRIC_VERSION
+
+    return METRIC_VERSION
 
 
 def _sha256(path: Path) -> str:
@@ -61,14 +75,51 @@ def _check_training_split(submission: Path, split: Path, split_sha: str) -> None
         )
 
 
-def _find(store: PathLike, identity: tuple[str, str, str]) -> AddResult | None:
-    """The entry already on the board for this submission, dataset and split; a missing store has none."""
+def _has_store(store: PathLike) -> bool:
     path = Path(store)
-    if not path.exists() or (path.is_file() and path.stat().st_size == 0):  # none yet, or another submit makes it
+    return path.exists() and not (path.is_file() and path.stat().st_size == 0)  # none yet, or another submit makes it
+
+
+def _find(store: PathLike, identity: EntryIdentity) -> AddResult | None:
+    """The entry already on the board for this submission, dataset and split; a missing store has none."""
+    if not _has_store(store):
         return None
     with LeaderboardStore(store, read_only=True) as board:
         found = board.find(identity)
     return None if found is None else AddResult(found[1], found[0], duplicate=True)
+
+
+def _stored_floor(store: PathLike, key: tuple[str, str, str, str]) -> Mapping[str, Any] | None:
+    """The floor row already stored on the board ``key``, if any."""
+    if not _has_store(store):
+        return None
+    with LeaderboardStore(store, read_only=True) as board:
+        return board_floor(board.board(key))
+
+
+def _score_floor(dataset: PathLike, split: PathLike, part: str, labels: PathLike | None) -> Mapping[str, Any]:
+    """The board's floor row: the oracle at ``FLOOR_POINTS`` points per frame and view (results.json's shape)."""
+    from softprop_data.scoring.floor import score_floor
+
+    return score_floor(dataset, split, part=part, points=FLOOR_POINTS, labels=labels).to_dict()
+
+
+def _with_floor(
+    entry: Entry, store: PathLike, dataset: PathLike, split: PathLike, labels: PathLike | None, where: Path
+) -> Entry:
+    """A 1.1 entry with its scoring fingerprint and the board's floor row (computed here if the board has none)."""
+    if is_legacy(entry.metric_version):
+        return entry
+    fingerprint = entry.results.get("scoring_fingerprint")
+    if not isinstance(fingerprint, str) or "floor" not in entry.results:
+        raise LeaderboardError(
+            f"{where}: the scorer gave {entry.metric_version} results without a scoring_fingerprint or floor, "
+            f"which a 1.1 entry needs; {RESCORE}"
+        )
+    floor = None
+    if entry.results["floor"] is not None:  # the dataset carries noiseless truth: the board has a floor row
+        floor = _stored_floor(store, entry.board_key) or _score_floor(dataset, split, entry.part, labels)
+    return dataclasses.replace(entry, scoring_fingerprint=fingerprint, board_floor=floor)
 
 
 def _entry(
@@ -129,7 +180,7 @@ def submit(
     split_sha = manifest_sha256(split)
     _check_training_split(submission_path, Path(split), split_sha)
     dataset_name, fingerprint = _identity(dataset, labels)
-    found = _find(store, (_sha256(submission_path), fingerprint, split_sha))
+    found = _find(store, (_sha256(submission_path), fingerprint, split_sha, part, _metric_version()))
     if found is not None:
         return found
     with tempfile.TemporaryDirectory(prefix="softprop-leaderboard-") as scratch:
@@ -144,6 +195,7 @@ def submit(
             labels=labels,
         )
     entry = _entry(scored.scores, manifest.name, part, method, authors, description, dataset_name, submitted)
+    entry = _with_floor(entry, store, dataset, split, labels, submission_path)
     entry = entry.checked(f"{submission}: its entry", "shorten the --method, --authors, --description or hardware text")
     with LeaderboardStore(store) as board:  # made only now: a submission refused above leaves no store behind
         return board.add(entry)

@@ -14,7 +14,7 @@ import numpy.typing as npt
 
 from softprop_data.metrics.errors import MetricError
 
-__all__ = ["as_cloud", "limit_openmp_this_thread", "nearest_distances"]
+__all__ = ["KDTree", "as_cloud", "kd_tree", "limit_openmp_this_thread", "nearest_distances", "tree_distances"]
 
 try:
     import pykdtree.kdtree as _pykdtree
@@ -51,6 +51,39 @@ def nearest_distances(queries: npt.ArrayLike, references: npt.ArrayLike) -> npt.
     squared, _ = _pykdtree.KDTree(reference).query(query, k=1, eps=0, sqr_dists=True)
     # sqrt of the exact float64 square matches what scipy returns, bit for bit
     return np.sqrt(np.asarray(squared, dtype=np.float64))
+
+
+class KDTree:
+    """An exact k-d tree over one cloud (pykdtree, or scipy's cKDTree where pykdtree is missing), built once
+    and queried for every use: the other cloud's nearest distances and the cloud's own neighbour spacing."""
+
+    def __init__(self, cloud: npt.NDArray[np.float64]) -> None:
+        self.cloud = cloud
+        if _pykdtree is None:  # pragma: no cover
+            from scipy.spatial import cKDTree
+
+            self._scipy: Any = cKDTree(cloud)
+        else:
+            self._tree = _pykdtree.KDTree(cloud)
+
+    def distances(self, queries: npt.NDArray[np.float64], k: int = 1) -> npt.NDArray[np.float64]:
+        """Exact distances (N,) (k = 1) or (N, k) from each query to its k nearest points of the cloud."""
+        if _pykdtree is None:  # pragma: no cover
+            found, _ = self._scipy.query(queries, k=k, eps=0)
+            return np.asarray(found, dtype=np.float64)
+        squared, _ = self._tree.query(queries, k=k, eps=0, sqr_dists=True)
+        # sqrt of the exact float64 square matches what scipy returns, bit for bit
+        return np.sqrt(np.asarray(squared, dtype=np.float64))
+
+
+def kd_tree(points: npt.ArrayLike, name: str) -> KDTree:
+    """The tree of ``points`` (checked by :func:`as_cloud`)."""
+    return KDTree(as_cloud(points, name))
+
+
+def tree_distances(tree: KDTree, queries: npt.ArrayLike, name: str = "query") -> npt.NDArray[np.float64]:
+    """``d(q, cloud)`` for every query point: the tree's exact nearest distances."""
+    return tree.distances(as_cloud(queries, name))
 
 
 @functools.cache

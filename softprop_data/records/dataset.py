@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from enum import IntEnum
 from typing import Any, Literal
 
 import numpy as np
@@ -26,6 +27,7 @@ __all__ = [
     "Image",
     "InternalCamera",
     "Normalization",
+    "PixelClass",
     "Registration",
     "SessionInfo",
     "SourceInfo",
@@ -139,16 +141,37 @@ class SourceInfo:
 Image = npt.NDArray[np.uint8] | EncodedImage
 
 
+class PixelClass(IntEnum):
+    """What a view's depth pixel saw (format 1.1, ``clouds/{view}/pixel_class``).
+
+    ``BACKGROUND``: no return, or a return behind the body (curtain, wall): a predicted point
+    projecting there is visible, so overshooting the silhouette is charged. ``BODY``: the body.
+    ``OCCLUDER``: a return in front of the body that is not the body (hands, forearms, tools):
+    what lies behind it was hidden. ``UNKNOWN``: not the body, but whether background or occluder
+    is not known (what ``migrate`` makes of a 1.0 boolean ``visibility`` mask's false pixels);
+    scoring treats it like an occluder.
+    """
+
+    BACKGROUND = 0
+    BODY = 1
+    OCCLUDER = 2
+    UNKNOWN = 3
+
+
 @dataclass(frozen=True)
 class ViewCloud:
     """One view's partial cloud in one frame, in the body frame (mm).
 
-    ``visibility`` is the (height, width) mask of depth pixels that saw the body.
+    ``visibility`` is the (height, width) mask of depth pixels that saw the body (format 1.0);
+    ``pixel_class`` (format 1.1) is the (height, width) uint8 :class:`PixelClass` of every depth
+    pixel, which supersedes it: where only ``pixel_class`` is stored, readers derive
+    ``visibility = pixel_class == BODY``.
     """
 
     points: FloatArray
     colors: npt.NDArray[np.uint8] | None = None
     visibility: npt.NDArray[np.bool_] | None = None
+    pixel_class: npt.NDArray[np.uint8] | None = None
 
 
 @dataclass(frozen=True)
@@ -170,3 +193,4 @@ class Frame:
     images: Mapping[str, Image]
     clouds: Mapping[str, ViewCloud]
     pose: BodyPose | None = None
+    truth: FloatArray | None = None  # (R, 3) noiseless deformed rest-shape vertices, body frame (mm); format 1.1

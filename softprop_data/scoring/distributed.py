@@ -16,8 +16,9 @@ from pathlib import Path
 
 from softprop_data.metrics.distances import limit_openmp_this_thread
 from softprop_data.scheduler import Scheduler, dask_client, run_tasks
+from softprop_data.scoring.inputs import frame_jobs
 from softprop_data.scoring.labels import open_scored_dataset
-from softprop_data.scoring.rows import FrameRow, frame_jobs, frame_rows
+from softprop_data.scoring.rows import FrameRow, frame_rows
 from softprop_data.scoring.submission import open_submission
 
 __all__ = ["MAX_FRAMES_PER_TASK", "score_chunk", "score_rows"]

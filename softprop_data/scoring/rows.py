@@ -1,51 +1,43 @@
-"""The per-frame path of scoring, shared by a local run and Dask tasks: jobs, chunks of them, rows of scores.
+"""The per-frame path of scoring, shared by a local run and Dask tasks: jobs and rows of scores.
 
-A job is one scored (frame, view): the prediction, the ground truth and the occlusion filter. Jobs
-are scored in chunks of ``CHUNK`` (bounded memory however long the split); each gives one row: the
-plain metrics, the legacy number, and the same metrics on the visible points where the view has a mask.
+A job is one scored (frame, view): the prediction, the ground truth, where the view saw the body from
+(``ViewGeometry``: body-to-view transform, intrinsics, pixel classes) and, where the dataset carries
+the noiseless truth, the surface to sample the floor from. A worker thread scores a whole job in one
+pass (``metrics.score_view``: both distance arrays, visibility, every metric, the floor); the main
+thread only reads arrays in bulk and hands them out (``scoring.inputs``). Each job gives one row.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import time
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
-import numpy as np
-import numpy.typing as npt
-
-from softprop_data.capture.transforms import invert_rigid
-from softprop_data.format.reader import SoftPropDataset
-from softprop_data.metrics import legacy_deepsoro, occluded_filter, score_frames_parallel
+from softprop_data.metrics import VISIBLE, KDTree, MetricError, Surface, ViewGeometry, floor_scores, score_view
+from softprop_data.metrics.distances import as_cloud, limit_openmp_this_thread
 from softprop_data.records.dataset import FloatArray
-from softprop_data.scoring.submission import ALL_VIEWS, SubmissionReader
 
-__all__ = [
-    "CHUNK",
-    "VISIBLE",
-    "FrameRow",
-    "ScoreJob",
-    "frame_jobs",
-    "frame_rows",
-    "job_chunks",
-    "limit_openmp",
-]
+__all__ = ["CHUNK", "FLOOR", "VISIBLE", "FrameRow", "ScoreJob", "floor_row", "frame_rows", "limit_openmp", "score_job"]
 
-CHUNK = 64  # frames scored together
-VISIBLE = "visible_"  # prefix of the occlusion-aware columns
+CHUNK = 64  # jobs in flight per worker thread at most (bounded memory however long the split)
+FLOOR = "floor_"  # prefix of the floor's columns in per_frame.csv
 
 
 @dataclass(frozen=True)
 class ScoreJob:
-    """One scored (frame, view): what was predicted, the ground truth, and which predicted points are visible."""
+    """One scored (frame, view): what was predicted, the ground truth, the view's geometry, the truth surface."""
 
     frame_uid: str
     session_id: str
     view: str
     pred: FloatArray  # mm, body frame
     gt: FloatArray
-    keep: npt.NDArray[np.bool_] | None = None  # None: the view has no occlusion mask
+    geometry: ViewGeometry | None = None  # None: no known pose for the frame (no visible scores)
+    surface: Surface | None = None  # None: no noiseless truth (no floor)
 
 
 @dataclass(frozen=True)
@@ -55,15 +47,19 @@ class FrameRow:
     frame_uid: str
     session_id: str
     view: str
-    scores: dict[str, float]  # the plain metrics, then legacy_deepsoro
-    visible: dict[str, float] | None = None  # the plain metrics on the visible points only
+    scores: dict[str, float]  # the plain metrics, then legacy_deepsoro_m2
+    visible: dict[str, float] | None = None  # the metrics under the visible protocol (no legacy)
+    floor: dict[str, float] | None = None  # the oracle's plain and visible_ columns
+    floor_seconds: float = 0.0  # thread time spent on the floor (not a column)
 
     def columns(self) -> dict[str, str | float]:
-        """The CSV row: identity, plain metrics, legacy number, then the ``visible_`` metrics."""
+        """The CSV row: identity, plain metrics, legacy number, the ``visible_`` metrics, then ``floor_...``."""
         row: dict[str, str | float] = {"frame_uid": self.frame_uid, "session_id": self.session_id, "view": self.view}
         row.update(self.scores)
         if self.visible is not None:
             row.update({f"{VISIBLE}{key}": value for key, value in self.visible.items()})
+        if self.floor is not None:
+            row.update({f"{FLOOR}{key}": value for key, value in self.floor.items()})
         return row
 
 
@@ -86,50 +82,48 @@ def limit_openmp() -> Iterator[None]:
         os.environ.pop("OMP_NUM_THREADS", None)
 
 
-def frame_jobs(dataset: SoftPropDataset, submission: SubmissionReader, order: Sequence[str]) -> Iterator[ScoreJob]:
-    """One job per scored (frame, view), frames in ``order``: the prediction, the ground truth, what to filter it by."""
-    position = {uid: index for index, uid in enumerate(submission.frame_uids)}
-    for uid in order:
-        index = dataset.index_of(uid)
-        ref = dataset.frame_ref(index)
-        pose = dataset.pose(index)
-        world_body = np.asarray(pose.matrix) if pose is not None and pose.valid else np.eye(4)
-        for view_name, view in dataset.views.items():
-            cloud = dataset.view_cloud(view_name, index)
-            if cloud is None:
-                continue
-            source = view_name if view_name in submission.views else ALL_VIEWS
-            prediction = submission.cloud(source, position[uid])
-            keep = None
-            if cloud.visibility is not None:
-                T_view_body = invert_rigid(np.asarray(view.extrinsics)) @ world_body
-                keep = occluded_filter(prediction, T_view_body, np.asarray(view.intrinsics), cloud.visibility)
-            yield ScoreJob(uid, ref.session, view_name, prediction, cloud.points, keep)
+def score_job(job: ScoreJob, taus: Sequence[float]) -> FrameRow:
+    """The row of one job: every column from one pass (``metrics.score_view``)."""
+    if len(job.pred) == 0:  # a floor-only job (score_floor): no prediction, the oracle alone
+        return floor_row(job, taus)
+    scores = score_view(job.pred, job.gt, job.geometry, taus, job.surface)
+    return FrameRow(
+        job.frame_uid, job.session_id, job.view, scores.plain, scores.visible, scores.floor, scores.floor_seconds
+    )
 
 
-def job_chunks(jobs: Iterable[ScoreJob], size: int = CHUNK) -> Iterator[list[ScoreJob]]:
-    chunk: list[ScoreJob] = []
-    for job in jobs:
-        chunk.append(job)
-        if len(chunk) == size:
-            yield chunk
-            chunk = []
-    if chunk:
-        yield chunk
+def floor_row(job: ScoreJob, taus: Sequence[float]) -> FrameRow:
+    """The oracle alone for one job (its ``surface`` gives the point count): the floor columns, no prediction."""
+    started = time.perf_counter()
+    floor = None
+    if job.surface is not None:
+        floor = floor_scores(job.surface, KDTree(as_cloud(job.gt, "ground-truth")), job.geometry, taus)
+    return FrameRow(job.frame_uid, job.session_id, job.view, {}, None, floor, time.perf_counter() - started)
 
 
 def frame_rows(
     jobs: Iterable[ScoreJob], taus: Sequence[float], workers: int, progress: Callable[[int], None] | None = None
 ) -> Iterator[FrameRow]:
-    """The row of each job, in the jobs' order, scored on ``workers`` threads."""
-    for chunk in job_chunks(jobs):
-        plain = list(score_frames_parallel([(job.pred, job.gt) for job in chunk], taus, workers))
-        visible_jobs = [job for job in chunk if job.keep is not None and job.keep.any()]
-        visible = iter(score_frames_parallel([(job.pred[job.keep], job.gt) for job in visible_jobs], taus, workers))
-        visible_ids = {id(job) for job in visible_jobs}
-        for job, scores in zip(chunk, plain, strict=True):
-            columns = {**scores.as_row(), "legacy_deepsoro": legacy_deepsoro(job.pred, job.gt)}
-            masked = next(visible).as_row() if id(job) in visible_ids else None
-            yield FrameRow(job.frame_uid, job.session_id, job.view, columns, masked)
-            if progress is not None:
-                progress(1)
+    """The row of each job, in the jobs' order, scored on ``workers`` threads (one OpenMP thread each)."""
+    if workers < 1:
+        raise MetricError(f"workers must be at least 1, got {workers}")
+    chosen = tuple(taus)
+    with ThreadPoolExecutor(max_workers=workers, initializer=limit_openmp_this_thread) as pool:
+        pending: deque[Future[FrameRow]] = deque()
+        try:
+            for job in jobs:
+                if len(pending) >= CHUNK * workers:
+                    yield _done(pending.popleft(), progress)
+                pending.append(pool.submit(score_job, job, chosen))
+            while pending:
+                yield _done(pending.popleft(), progress)
+        finally:
+            for future in pending:
+                future.cancel()
+
+
+def _done(future: Future[FrameRow], progress: Callable[[int], None] | None) -> FrameRow:
+    row = future.result()
+    if progress is not None:
+        progress(1)
+    return row

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,10 +21,18 @@ from softprop_data.format.reader import SoftPropDataset
 from softprop_data.metrics import DEFAULT_TAUS_MM, METRIC_VERSION, relative_error
 from softprop_data.scheduler import Scheduler, parse_scheduler
 from softprop_data.scoring.errors import SubmissionError
+from softprop_data.scoring.inputs import ScoringHasher, frame_jobs, has_truth, session_of, session_poses
 from softprop_data.scoring.labels import open_scored_dataset
 from softprop_data.scoring.output import check_output, write_output
-from softprop_data.scoring.results import ScoreConfig, ScoreResults, summarise_rows
-from softprop_data.scoring.rows import FrameRow, frame_jobs, frame_rows, limit_openmp
+from softprop_data.scoring.results import (
+    FLOOR_NOTE,
+    NO_FLOOR_NOTE,
+    ScoreConfig,
+    ScoreResults,
+    summarise_floor,
+    summarise_rows,
+)
+from softprop_data.scoring.rows import FrameRow, frame_rows, limit_openmp
 from softprop_data.scoring.submission import ALL_VIEWS, SubmissionReader, open_submission
 from softprop_data.splits import check_manifest, manifest_sha256, read_manifest
 
@@ -97,6 +106,68 @@ def _check_contents(submission: SubmissionReader, dataset: SoftPropDataset, expe
         _check_units(submission, view, dataset.body.size_mm, where)
 
 
+def _check_whole_body(submission: SubmissionReader, dataset: SoftPropDataset, order: Sequence[str]) -> None:
+    """A whole-body ``/views/all`` prediction needs every scored frame's pose where the sessions record poses."""
+    if ALL_VIEWS not in submission.views:
+        return
+    locate = session_of(dataset)
+    scored: dict[str, list[tuple[str, int]]] = {}
+    for uid in order:
+        session, local = locate(dataset.index_of(uid))
+        scored.setdefault(session, []).append((uid, local))
+    for session, frames in scored.items():
+        poses = session_poses(dataset, session)
+        if poses is not None:
+            _refuse_invalid(submission, dataset, session, [uid for uid, local in frames if not poses[1][local]])
+
+
+def _refuse_invalid(submission: SubmissionReader, dataset: SoftPropDataset, session: str, invalid: list[str]) -> None:
+    if invalid:
+        raise SubmissionError(
+            f"{submission.path}: /views/all is a whole-body prediction, but {dataset.path}: "
+            f"/sessions/{session}/pose/valid is false for {len(invalid)} scored frames (first: {_first(invalid)}): "
+            "without the body's pose it cannot be placed in the views; submit one prediction per view"
+        )
+
+
+def _import_plotting() -> None:
+    import matplotlib.backends.backend_agg
+    import matplotlib.figure  # noqa: F401
+
+
+def warm_plotting() -> threading.Thread:
+    """Import matplotlib on a background thread while scoring runs, so the plots cost only their drawing."""
+    thread = threading.Thread(target=_import_plotting, name="softprop-import-matplotlib", daemon=True)
+    thread.start()
+    return thread
+
+
+class _FileHash:
+    """A file's sha256, read in chunks on a background thread (the read and the hash release the GIL)."""
+
+    def __init__(self, path: Path) -> None:
+        self._digest = ""
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, args=(path,), name="softprop-sha256", daemon=True)
+        self._thread.start()
+
+    def _run(self, path: Path) -> None:
+        try:
+            digest = hashlib.sha256()
+            with path.open("rb") as handle:
+                while chunk := handle.read(1 << 22):
+                    digest.update(chunk)
+            self._digest = digest.hexdigest()
+        except BaseException as error:  # re-raised by hexdigest() in the caller's thread
+            self._error = error
+
+    def hexdigest(self) -> str:
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._digest
+
+
 @limit_openmp()
 def score_submission(
     dataset_path: str | os.PathLike[str],
@@ -119,10 +190,12 @@ def score_submission(
     Scoring threads take whole frames, so OpenMP is limited to one thread each (``limit_openmp``).
     """
     chosen = parse_scheduler(scheduler)
+    plotting = warm_plotting()
     split_file, submission_file, destination = Path(split_path), Path(submission_path), Path(output)
     check_output(
         destination, [Path(dataset_path), split_file, submission_file, None if labels is None else Path(labels)]
     )
+    submission_hash = _FileHash(submission_file)
     manifest = read_manifest(split_file)
     split_sha = manifest_sha256(split_file)
     with open_scored_dataset(dataset_path, labels) as dataset, open_submission(submission_file) as submission:
@@ -131,16 +204,23 @@ def score_submission(
         expected = manifest.part(part).frame_uids
         _check_contents(submission, dataset, expected)
         order = sorted(expected)
+        _check_whole_body(submission, dataset, order)
+        truth = has_truth(dataset)
+        hasher = ScoringHasher()
         rows: list[FrameRow]
         if chosen.kind == "local":
-            rows = list(frame_rows(frame_jobs(dataset, submission, order), taus_mm, workers, progress))
+            rows = list(frame_rows(frame_jobs(dataset, submission, order, hasher=hasher), taus_mm, workers, progress))
         else:
             from softprop_data.scoring.distributed import score_rows
 
             rows = score_rows(dataset_path, submission_file, labels, order, taus_mm, chosen, workers, progress)
+            for _ in frame_jobs(dataset, submission, order, hasher=hasher):  # the client reads once, to pin it
+                pass
         body_size = dataset.body.size_mm
         info = submission.info
     metrics = summarise_rows(rows)
+    floor = summarise_floor(rows, "as submitted", sum(row.floor_seconds for row in rows) / max(1, workers))
+    plotting.join()
     results = ScoreResults(
         metrics=metrics,
         relative_error=relative_error(metrics["hausdorff_mm"].overall["mean"], body_size),
@@ -149,12 +229,15 @@ def score_submission(
         config=ScoreConfig(part, tuple(taus_mm), workers, str(chosen)),
         dataset_fingerprint=manifest.dataset_fingerprint,
         split_sha256=split_sha,
-        submission_sha256=hashlib.sha256(submission_file.read_bytes()).hexdigest(),
+        submission_sha256=submission_hash.hexdigest(),
         method=info.method,
         runtime_ms_per_frame=info.runtime_ms_per_frame,
         hardware=info.hardware,
         frames=len(order),
         scored_frame_views=len(rows),
+        floor=floor,
+        floor_note=FLOOR_NOTE if floor is not None else NO_FLOOR_NOTE if not truth else "no view saw the truth surface",
+        scoring_fingerprint=hasher.hexdigest(),
     )
     return ScoreResult(destination, write_output(destination, results, rows))
 

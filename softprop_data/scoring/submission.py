@@ -245,6 +245,24 @@ class SubmissionReader:
             raise SubmissionError(f"{self.path}: /views/{view}: frame {self.frame_uids[index]} holds NaN or Inf points")
         return points
 
+    def clouds(self, view: str, start: int, stop: int) -> list[npt.NDArray[np.float32]]:
+        """The clouds of frames [start, stop) (positions in ``frame_uids``), from one read of their contiguous rows."""
+        offsets = self.views[view]
+        if not 0 <= start < stop <= len(self.frame_uids):
+            raise SubmissionError(f"{self.path}: /views/{view}: no frames {start}..{stop} of {len(self.frame_uids)}")
+        first, last = int(offsets[start]), int(offsets[stop])
+        try:
+            block = np.asarray(self._file[f"views/{view}/points"][first:last])
+        except (OSError, RuntimeError, ValueError) as error:
+            raise SubmissionError(
+                f"{self.path}: /views/{view}: frames {self.frame_uids[start]}..{self.frame_uids[stop - 1]} cannot be "
+                f"read ({str(error).split(chr(10))[0]}); the file is damaged, write it again"
+            ) from error
+        if not np.all(np.isfinite(block)):
+            bad = int(np.searchsorted(offsets, first + int(np.argmax(~np.isfinite(block).all(axis=1))), "right")) - 1
+            raise SubmissionError(f"{self.path}: /views/{view}: frame {self.frame_uids[bad]} holds NaN or Inf points")
+        return [block[int(offsets[i]) - first : int(offsets[i + 1]) - first] for i in range(start, stop)]
+
     def close(self) -> None:
         self._file.close()
 

@@ -1,26 +1,19 @@
-"""Write a simulation straight to a softprop dataset, with an optional truth side file, or its clock truth."""
+"""Write a simulation straight to a softprop dataset (with its truth where asked), or an export's clock truth."""
 
 from __future__ import annotations
 
-import contextlib
 import os
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 
-from softprop_data.format.truth import FrameTruthSink, FrameTruthWriter, SensorClockTruth, frame_truth_file
+from softprop_data.format.truth import SensorClockTruth
 from softprop_data.format.truth import write_clock_truth as write_clock_truth_file
 from softprop_data.format.writer import DatasetWriter
 from softprop_data.simulate.simulator import Simulation
 
-__all__ = ["CLOCK_TRUTH_FILE", "TRUTH_SUFFIX", "frame_truth_path", "write_clock_truth", "write_dataset"]
+__all__ = ["CLOCK_TRUTH_FILE", "write_clock_truth", "write_dataset"]
 
-TRUTH_SUFFIX = ".truth.h5"
 CLOCK_TRUTH_FILE = "truth.h5"
-
-
-def frame_truth_path(dataset: Path) -> Path:
-    """Where the frame truth of ``dataset`` goes: ``<dataset>.truth.h5`` beside it."""
-    return dataset.with_name(dataset.name + TRUTH_SUFFIX)
 
 
 def write_dataset(
@@ -28,13 +21,17 @@ def write_dataset(
     path: str | os.PathLike[str],
     *,
     image_encoding: str = "raw",
-    truth_path: str | os.PathLike[str] | None = None,
+    truth: bool = False,
     overwrite: bool = False,
     progress: Callable[[int], None] | None = None,
 ) -> Path:
-    """Simulate every session into ``path`` (and the truth side file into ``truth_path``), atomically.
+    """Simulate every session into ``path``, atomically.
 
-    An existing ``path`` is refused unless ``overwrite``.
+    With ``truth`` the dataset carries, per frame, the noiseless deformed body (``/sessions/{s}/truth``,
+    vertices of ``/body/rest_shape`` and ``rest_faces``) and, per view, the exact pixel classes
+    (``clouds/{view}/pixel_class``) in place of the visibility masks (format 1.1). Without it the
+    file is what it always was (format 1.0, byte for byte under ``SOURCE_DATE_EPOCH``); the content
+    fingerprint is the same either way. An existing ``path`` is refused unless ``overwrite``.
     """
     destination = Path(path)
     writer = DatasetWriter(
@@ -48,31 +45,19 @@ def write_dataset(
         compression_level=1,  # deflate level 1 keeps most of the ratio at a fraction of level 4's time
         overwrite=overwrite,
     )
-    truth: contextlib.AbstractContextManager[FrameTruthWriter | None] = contextlib.nullcontext()
-    if truth_path is not None:
-        body = simulation.body
-        truth = frame_truth_file(Path(truth_path), body.rest.faces, body.name, simulation.config.sha256())
-    with truth as truth_writer, writer:
-        _write_sessions(simulation, writer, truth_writer, progress)
+    with writer:
+        _write_sessions(simulation, writer, truth, progress)
     return destination
 
 
-def _session_truth(simulation: Simulation, truth: FrameTruthWriter, index: int) -> FrameTruthSink:
-    views = {view.name: view.resolution for view in simulation.views}
-    shape = simulation.body.rest.vertices.shape
-    return truth.session(simulation.session_ids[index], simulation.frame_counts[index], (shape[0], shape[1]), views)
-
-
 def _write_sessions(
-    simulation: Simulation,
-    writer: DatasetWriter,
-    truth: FrameTruthWriter | None,
-    progress: Callable[[int], None] | None,
+    simulation: Simulation, writer: DatasetWriter, truth: bool, progress: Callable[[int], None] | None
 ) -> None:
+    """Every session through ``writer``; its own function so that no session's HDF5 objects are still
+    referenced when the writer closes the file (open objects change the bytes HDF5 writes)."""
     for index in range(simulation.config.sessions):
-        record = _session_truth(simulation, truth, index) if truth is not None else None
         with writer.session(simulation.session_info(index)) as session:
-            for frame in simulation.frames(index, record):
+            for frame in simulation.frames(index, truth):
                 session.append(frame)
                 if progress is not None:
                     progress(1)

@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from softprop_data._open3d import open3d
+from softprop_data.records.dataset import PixelClass
 from softprop_data.simulate.bodies import TagSpec
 from softprop_data.simulate.geometry import transform_points
 from softprop_data.simulate.meshes import TriangleMesh
@@ -56,7 +57,7 @@ class ExternalRender:
     visibility: npt.NDArray[np.bool_]  # (H, W) pixels whose valid depth is the body
     points_body: npt.NDArray[np.float32]  # (N, 3) mm, body frame, from the noisy depth of visible pixels
     point_colors: npt.NDArray[np.uint8]  # (N, 3)
-    occlusion: npt.NDArray[np.bool_] | None  # (H, W) body hidden by an occluder (when asked for)
+    pixel_class: npt.NDArray[np.uint8] | None  # (H, W) PixelClass of every depth pixel (when asked for)
 
 
 @functools.cache
@@ -293,6 +294,27 @@ def _shade(
     return color
 
 
+def _pixel_classes(
+    scene: FrameScene, geometry: npt.NDArray[np.int64], origins: FloatArray, directions: FloatArray
+) -> npt.NDArray[np.uint8]:
+    """Each pixel's :class:`PixelClass` from the first hit of its ray (-1: nothing), exactly.
+
+    BODY where the first hit is the body or a tag, whether or not the sensor returned a depth
+    there; OCCLUDER where it is an occluder (hand, forearm, tool) and the body lies behind it (the
+    same ray, cast without the occluders, hits the body or a tag); BACKGROUND otherwise: the
+    curtain, nothing, or an occluder with no body behind it.
+    """
+    body_ids = [0] if scene.tag_geometry < 0 else [0, scene.tag_geometry]
+    classes = np.full(len(geometry), PixelClass.BACKGROUND, dtype=np.uint8)
+    classes[np.isin(geometry, body_ids)] = PixelClass.BODY
+    if scene.occluder_geometry >= 0:
+        in_front = np.flatnonzero(geometry == scene.occluder_geometry)
+        behind = scene.cast_without_occluders(origins[in_front], directions[in_front])["geometry_ids"].astype(np.int64)
+        hides_body = np.isin(behind, body_ids)
+        classes[in_front[hides_body]] = PixelClass.OCCLUDER
+    return classes
+
+
 def render_external(
     scene: FrameScene,
     outer_color: tuple[int, int, int],
@@ -302,9 +324,13 @@ def render_external(
     rng: np.random.Generator,
     noise: KinectNoise,
     max_points: int,
-    with_occlusion: bool = False,
+    with_classes: bool = False,
 ) -> ExternalRender:
-    """One Kinect-like capture of the scene from the view T_world_view."""
+    """One Kinect-like capture of the scene from the view T_world_view.
+
+    ``with_classes`` also classifies every depth pixel (:func:`_pixel_classes`); it casts rays again
+    but draws nothing from ``rng``, so the capture itself is the same with or without it.
+    """
     width, height = resolution
     body_view = np.linalg.inv(scene.world_body) @ world_view
     origins, directions, ray_z = camera_rays(intrinsics, width, height, body_view)
@@ -346,19 +372,14 @@ def render_external(
         keep = np.sort(rng.choice(len(points_body), size=max_points, replace=False))
         points_body, point_colors = points_body[keep], point_colors[keep]
 
-    occlusion = None
-    if with_occlusion:
-        hidden_body = np.zeros(width * height, dtype=bool)
-        if scene.occluder_geometry >= 0:
-            behind = geometry == scene.occluder_geometry
-            hidden = scene.cast_without_occluders(origins[behind], directions[behind])["geometry_ids"].astype(np.int64)
-            hidden_body[np.flatnonzero(behind)] = (hidden == 0) | (hidden == scene.tag_geometry)
-        occlusion = hidden_body.reshape(height, width)
+    pixel_class = None
+    if with_classes:
+        pixel_class = _pixel_classes(scene, geometry, origins, directions).reshape(height, width)
     return ExternalRender(
         depth=depth.reshape(height, width),
         color=color_image.reshape(height, width, 3),
         visibility=visible.reshape(height, width),
         points_body=points_body,
         point_colors=point_colors,
-        occlusion=occlusion,
+        pixel_class=pixel_class,
     )

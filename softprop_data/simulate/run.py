@@ -10,7 +10,7 @@ from typing import Literal
 
 from softprop_data._atomic import refuse_existing
 from softprop_data.errors import OutputExistsError
-from softprop_data.simulate.dataset import CLOCK_TRUTH_FILE, frame_truth_path, write_clock_truth, write_dataset
+from softprop_data.simulate.dataset import CLOCK_TRUTH_FILE, write_clock_truth, write_dataset
 from softprop_data.simulate.simulator import Simulation, SimulationConfig
 
 __all__ = ["FORMATS", "OutputFormat", "simulate"]
@@ -31,21 +31,21 @@ def simulate(
 ) -> Path:
     """Simulate ``config`` into ``output``; an existing output is refused unless ``overwrite``.
 
-    ``hdf5`` writes a softprop dataset of exactly synchronised frames (and, with ``truth``, the
-    full deformed surfaces and occlusion masks in ``<output>.truth.h5``). The other formats write
-    the streams a real rig would have recorded, with a mapping file beside them and the exact
-    stamps and capture times in ``truth.h5``.
+    ``hdf5`` writes a softprop dataset of exactly synchronised frames; with ``truth`` it also
+    carries, inside (format 1.1), the noiseless deformed body of every frame and each view's
+    pixel classes (body / occluder / background). The other formats write the streams a real rig
+    would have recorded, with a mapping file beside them and the exact stamps and capture times
+    in ``truth.h5`` (``truth`` does not apply to them).
     """
     destination = Path(output)
-    truth_path = frame_truth_path(destination) if truth and fmt == "hdf5" else None
-    _refuse_existing(destination, truth_path, fmt, overwrite)
+    _refuse_existing(destination, fmt, overwrite)
     simulation = Simulation(config)
     if fmt == "hdf5":
         return write_dataset(
             simulation,
             destination,
             image_encoding=image_encoding,
-            truth_path=truth_path,
+            truth=truth,
             overwrite=overwrite,
             progress=progress,
         )
@@ -64,9 +64,7 @@ def simulate(
     )
 
 
-def _refuse_existing(destination: Path, truth_path: Path | None, fmt: OutputFormat, overwrite: bool) -> None:
+def _refuse_existing(destination: Path, fmt: OutputFormat, overwrite: bool) -> None:
     refuse_existing(destination, overwrite)
     if fmt == "hdf5" and destination.is_dir():
         raise OutputExistsError(f"{destination} is a folder; give a file name for --format hdf5")
-    if truth_path is not None:
-        refuse_existing(truth_path, overwrite)

@@ -24,7 +24,6 @@ import numpy as np
 import numpy.typing as npt
 
 from softprop_data.errors import SoftPropError
-from softprop_data.format.truth import FrameTruthSink
 from softprop_data.records.dataset import (
     Body,
     BodyPose,
@@ -282,7 +281,7 @@ class Simulation:
         return FrameScene(body, deformed.occluders, self._background, self.body.tags, world_body)
 
     def _render_view(
-        self, scene: FrameScene, view: ExternalView, rng: np.random.Generator, with_occlusion: bool
+        self, scene: FrameScene, view: ExternalView, rng: np.random.Generator, with_classes: bool
     ) -> ExternalRender:
         return render_external(
             scene,
@@ -293,7 +292,7 @@ class Simulation:
             rng,
             self.config.noise,
             self.config.max_points,
-            with_occlusion,
+            with_classes,
         )
 
     def _render_internal(
@@ -302,12 +301,14 @@ class Simulation:
         specs = [(camera.intrinsics, camera.resolution, camera.pose) for camera in cameras]
         return render_internal(scene, self.body.inner_colors, specs, rng, light_range_mm=self.body.size_mm)
 
-    def frames(
-        self,
-        index: int,
-        truth: FrameTruthSink | None = None,
-    ) -> Iterator[Frame]:
-        """Session ``index`` as exactly synchronised frames; ``truth`` receives (frame, vertices, occlusion masks)."""
+    def frames(self, index: int, truth: bool = False) -> Iterator[Frame]:
+        """Session ``index`` as exactly synchronised frames.
+
+        With ``truth``, each frame also carries the noiseless deformed body (``Frame.truth``: the
+        vertices of the rest mesh, float32, body frame, mm) and its view's ``pixel_class`` from the
+        ray cast instead of the ``visibility`` mask (which it supersedes). The random streams are
+        the same either way: every other array is identical with or without ``truth``.
+        """
         signals = self._signals(index)
         rng = np.random.default_rng([self.config.seed, 5, index])
         start = self.session_start_ns(index)
@@ -317,12 +318,19 @@ class Simulation:
             rendered = self._render_internal(scene, self.cameras, rng)
             images = {camera.name: image for camera, image in zip(self.cameras, rendered, strict=True)}
             view = self.views[frame % len(self.views)]
-            capture = self._render_view(scene, view, rng, truth is not None)
-            if truth is not None and capture.occlusion is not None:
-                truth(frame, scene.body.vertices, {view.name: capture.occlusion})
-            cloud = ViewCloud(capture.points_body, colors=capture.point_colors, visibility=capture.visibility)
+            capture = self._render_view(scene, view, rng, truth)
+            if truth:
+                cloud = ViewCloud(capture.points_body, colors=capture.point_colors, pixel_class=capture.pixel_class)
+            else:
+                cloud = ViewCloud(capture.points_body, colors=capture.point_colors, visibility=capture.visibility)
             pose = BodyPose(scene.world_body, "simulator") if self.body.moves_in_world else None
-            yield Frame(time_ns=start + round(time_s * 1e9), images=images, clouds={view.name: cloud}, pose=pose)
+            yield Frame(
+                time_ns=start + round(time_s * 1e9),
+                images=images,
+                clouds={view.name: cloud},
+                pose=pose,
+                truth=np.asarray(scene.body.vertices, dtype=np.float32) if truth else None,
+            )
 
     # -- recordings -----------------------------------------------------------------------
 

@@ -18,8 +18,10 @@ from softprop_data.capture.cleaning import (
     crop_mask,
     downsample,
     outlier_mask,
+    pixel_classes,
 )
 from softprop_data.errors import ConversionError
+from softprop_data.records.dataset import PixelClass
 from softprop_data.simulate.render import CURTAIN_GREEN, GLOVE_BLUE, ExternalRender
 from softprop_data.simulate.simulator import Simulation, SimulationConfig
 
@@ -75,9 +77,10 @@ def test_the_chroma_key_flags_the_hands_that_hide_the_balloon() -> None:
     key = ChromaKey()
     hidden = flagged = 0
     for render, _ in captures("balloon", 1) + captures("balloon", 2):
-        assert render.occlusion is not None
-        hidden += render.occlusion.sum()
-        flagged += (key.occluder_mask(render.color) & render.occlusion).sum()
+        assert render.pixel_class is not None
+        occluded = render.pixel_class == PixelClass.OCCLUDER
+        hidden += occluded.sum()
+        flagged += (key.occluder_mask(render.color) & occluded).sum()
     assert hidden > 1000
     assert flagged / hidden > 0.95, f"{flagged / hidden:.4f} of occluded pixels flagged"
 
@@ -214,6 +217,7 @@ def test_clean_view_without_colour_or_cleaning_steps_keeps_every_valid_pixel() -
     )
     np.testing.assert_array_equal(cleaned.visibility, render.depth > 0)
     assert cleaned.colors is None and not cleaned.occluders.any()
+    assert cleaned.pixel_class is None  # no colour image: no RGB-D, no pixel classes
 
 
 def test_a_crop_that_removes_every_point_names_the_view_and_frame() -> None:
@@ -257,3 +261,76 @@ def test_a_depth_image_of_another_size_than_its_intrinsics_is_refused() -> None:
             height=480,
             where="view kinect1 in frame 3",
         )
+
+
+# -- pixel classes ----------------------------------------------------------------------------
+
+BODY, OCCLUDER, BACKGROUND = PixelClass.BODY, PixelClass.OCCLUDER, PixelClass.BACKGROUND
+
+
+def synthetic_rgbd() -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """A 60x40 RGB-D frame: a red body 1 m away, a gloved hand and a grey tool in front of it, a green
+    curtain and a grey wall behind it, and pixels without a return on the body and on the hand."""
+    height, width = 40, 60
+    rows, columns = np.mgrid[0:height, 0:width]
+    depth = np.full((height, width), 1500, dtype=np.uint16)
+    color = np.tile(CURTAIN_GREEN.astype(np.uint8), (height, width, 1))
+    regions = {
+        "body": (rows - 20) ** 2 + (columns - 30) ** 2 <= 14**2,
+        "hand": (rows >= 12) & (rows < 28) & (columns >= 10) & (columns < 24),
+        "tool": (rows >= 14) & (rows < 22) & (columns >= 36) & (columns < 40),
+        "wall": (rows < 6) & (columns >= 50),
+    }
+    regions["hand_no_return"] = regions["hand"] & (rows >= 24)
+    regions["body_no_return"] = regions["body"] & ~regions["hand"] & ~regions["tool"] & (columns == 30) & (rows < 12)
+    for name, z, rgb in [
+        ("body", 1000 + (rows - 20), (205, 60, 55)),  # tilted: rows below the centre are farther
+        ("hand", 800, GLOVE_BLUE),
+        ("tool", 700, (150, 150, 150)),
+        ("wall", 2000, (150, 150, 150)),
+    ]:
+        depth[regions[name]] = np.broadcast_to(z, depth.shape)[regions[name]]
+        color[regions[name]] = np.asarray(rgb, dtype=np.uint8)
+    depth[regions["hand_no_return"] | regions["body_no_return"]] = 0
+    return depth, color, regions
+
+
+def test_an_rgbd_view_classes_its_pixels_as_body_occluder_or_background() -> None:
+    depth, color, regions = synthetic_rgbd()
+    intrinsics = np.array([[50.0, 0.0, 30.0], [0.0, 50.0, 20.0], [0.0, 0.0, 1.0]])
+    T_body_view = np.eye(4)
+    T_body_view[2, 3] = -1000.0  # the body's centre is the body frame's origin
+    box = ((-1000.0, -1000.0, -100.0), (1000.0, 1000.0, 100.0))  # the crop takes out the tool and the wall
+    options = CleaningOptions(box_mm=box, outlier_neighbours=0, target_points=None)
+    cleaned = clean_view(depth, 1.0, intrinsics, color, options, T_body_view, width=60, height=40, where="w")
+    assert cleaned.pixel_class is not None and cleaned.pixel_class.dtype == np.uint8
+    body = regions["body"] & ~regions["hand"] & ~regions["tool"] & ~regions["body_no_return"]
+    occluder = (regions["hand"] & ~regions["hand_no_return"]) | regions["tool"]
+    expected = np.full(depth.shape, BACKGROUND)  # curtain, wall (behind the body), no return
+    expected[occluder] = OCCLUDER
+    expected[body] = BODY
+    np.testing.assert_array_equal(cleaned.pixel_class, expected)
+    np.testing.assert_array_equal(cleaned.pixel_class == BODY, cleaned.visibility)
+
+
+def test_a_return_behind_the_farthest_body_point_is_background_and_one_in_front_an_occluder() -> None:
+    z = np.array([[0.0, 900.0, 1000.0, 1100.0, 1100.5, np.nan]])
+    body = np.array([[False, False, True, True, False, False]])
+    assert pixel_classes(z, body).tolist() == [[BACKGROUND, OCCLUDER, BODY, BODY, BACKGROUND, BACKGROUND]]
+    keyed = np.array([[False, True, False, False, False, False]])
+    assert pixel_classes(z, body, keyed).tolist() == [[BACKGROUND, BACKGROUND, BODY, BODY, BACKGROUND, BACKGROUND]]
+    assert (pixel_classes(z, np.zeros_like(body)) == BACKGROUND).all()  # no body: nothing to be in front of
+
+
+def test_converted_pixel_classes_agree_with_the_simulator_ray_cast() -> None:
+    hidden = found = body = body_agrees = 0
+    for render, T_body_view in captures("balloon", 1) + captures("balloon", 2):
+        cleaned = clean("balloon", render, T_body_view, CleaningOptions())
+        assert cleaned.pixel_class is not None and render.pixel_class is not None
+        occluded = (render.pixel_class == OCCLUDER) & (render.depth > 0)
+        hidden, found = hidden + occluded.sum(), found + (occluded & (cleaned.pixel_class == OCCLUDER)).sum()
+        kept = cleaned.pixel_class == BODY
+        body, body_agrees = body + kept.sum(), body_agrees + (kept & (render.pixel_class == BODY)).sum()
+    assert hidden > 1000
+    assert found / hidden > 0.95, f"{found / hidden:.4f} of the hands' pixels in front of the body are occluders"
+    assert body_agrees / body > 0.99, f"{body_agrees / body:.4f} of converted body pixels are the body"

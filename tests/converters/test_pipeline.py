@@ -345,6 +345,29 @@ def test_processing_keys_out_the_curtain_and_bounds_every_cloud(converted: dict[
                     assert np.linalg.norm(cloud.points, axis=1).max() < 250.0  # the balloon, not the curtain
 
 
+def test_converted_rgbd_views_store_pixel_classes_with_the_hands_as_occluders(converted: dict[str, Path]) -> None:
+    from softprop_data.records.dataset import PixelClass
+
+    with h5py.File(converted["raw"]) as file:
+        assert file.attrs["schema_version"] == "1.1.0"
+    occluders = 0
+    with open_dataset(converted["raw"]) as dataset:
+        for index in range(len(dataset)):
+            for view in dataset.views:
+                cloud = dataset.view_cloud(view, index)
+                if cloud is None:
+                    continue
+                assert cloud.pixel_class is not None and cloud.pixel_class.shape == (30, 40)
+                assert set(np.unique(cloud.pixel_class)) <= {
+                    PixelClass.BACKGROUND,
+                    PixelClass.BODY,
+                    PixelClass.OCCLUDER,
+                }
+                assert (cloud.pixel_class == PixelClass.BODY).sum() >= len(cloud.points)
+                occluders += int((cloud.pixel_class == PixelClass.OCCLUDER).sum())
+    assert occluders > 0, "the balloon's hands are never occluders"
+
+
 def test_a_depth_view_without_intrinsics_is_named(exports: dict[str, Path], tmp_path: Path) -> None:
     folder = _copy_export(exports["raw"], tmp_path / "raw")
     for session in ("s01", "s02"):

@@ -189,3 +189,19 @@ def test_a_file_that_is_not_a_dataset_is_bad_data(tmp_path: Path, content: bytes
     result = CliRunner().invoke(main, ["card", str(source), "-o", str(tmp_path / "card.json")])
     assert result.exit_code == 1 and "fake.h5" in result.output
     assert not (tmp_path / "card.json").exists()
+
+
+def test_a_1_1_card_describes_the_truth_and_the_pixel_classes(dataset_path: Path, tmp_path: Path) -> None:
+    from format.builders_1_1 import write_1_1
+
+    path = tmp_path / "truth.h5"
+    write_1_1(path)
+    card = dataset_card(path)
+    record_sets = {record_set["name"]: record_set for record_set in card["recordSet"]}
+    assert "kinect0/pixel_class" in {field["name"] for field in record_sets["clouds"]["field"]}
+    truth = {field["name"]: field for field in record_sets["truth"]["field"]}
+    assert truth["vertices"]["source"]["extract"]["column"] == "/sessions/*/truth/vertices"
+    assert "truth" not in {record_set["name"] for record_set in dataset_card(dataset_path)["recordSet"]}
+    assert "softprop 1.1.0" in card["distribution"][0]["description"]
+    write_card(path, tmp_path / "card.json", CardInfo(license=LICENSE, citation=CITATION, version="1.1.0"))
+    validated(tmp_path / "card.json")

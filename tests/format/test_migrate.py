@@ -59,8 +59,8 @@ def test_an_old_major_version_runs_the_chain_and_validates(
 
     result = migrate(dataset_path, output)
 
-    assert (result.from_version, result.to_version) == ("0.9.0", "1.0.0")
-    assert result.steps == ("clouds from metres to millimetres",)
+    assert (result.from_version, result.to_version) == ("0.9.0", "1.1.0")  # then on through the 1.0 -> 1.1 step
+    assert result.steps[0] == "clouds from metres to millimetres" and result.steps[1].startswith("1.0 -> 1.1")
     assert validate(output) == []
     with open_dataset(output) as dataset:
         np.testing.assert_allclose(dataset.cloud("kinect0", 0), original[: len(dataset.cloud("kinect0", 0))], rtol=1e-6)
@@ -95,8 +95,10 @@ def test_a_step_that_writes_an_invalid_file_is_caught(dataset_path: Path, tmp_pa
 
 
 def test_a_current_file_needs_no_migration(dataset_path: Path, tmp_path: Path) -> None:
-    with pytest.raises(MigrationError, match="nothing to migrate"):
-        migrate(dataset_path, tmp_path / "out.h5")
+    migrate(dataset_path, tmp_path / "current.h5")
+    with pytest.raises(MigrationError, match="is current; nothing to migrate"):
+        migrate(tmp_path / "current.h5", tmp_path / "out.h5")
+    assert not (tmp_path / "out.h5").exists()
 
 
 def test_a_gap_in_the_chain_says_to_convert_again() -> None:
@@ -110,5 +112,7 @@ def test_steps_chain_across_several_majors() -> None:
     try:
         assert migration_chain((0, 1, 0), (1, 0, 0)) == [first]
         assert migration_chain((1, 0, 0), (1, 0, 0)) == []
+        assert [step.to_version for step in migration_chain((0, 1, 0))] == ["1.0.0", "1.1.0"]
+        assert migration_chain((1, 1, 0)) == []
     finally:
         unregister_migration(0)

@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 
 import h5py
+import pytest
 
 from softprop_data.format.schema import check_schema_document, load_schema, schema_directory, supported_version
 
@@ -17,11 +18,31 @@ def test_the_document_declares_every_shape_symbol_it_uses() -> None:
     assert check_schema_document(load_schema()) == []
 
 
-def test_the_supported_version_is_the_documents_version() -> None:
-    document = json.loads((REPOSITORY_SCHEMAS / "softprop-1.0.json").read_text())
-    assert document["version"] == "1.0.0"
-    assert supported_version() == (1, 0, 0)
-    assert schema_directory().joinpath("softprop-1.0.json").is_file()
+def test_the_supported_version_is_the_newest_documents_version_and_1_0_is_kept() -> None:
+    document = json.loads((REPOSITORY_SCHEMAS / "softprop-1.1.json").read_text())
+    assert document["version"] == "1.1.0"
+    assert supported_version() == (1, 1, 0)
+    assert json.loads((REPOSITORY_SCHEMAS / "softprop-1.0.json").read_text())["version"] == "1.0.0"
+    for name in ("softprop-1.0.json", "softprop-1.1.json"):
+        assert schema_directory().joinpath(name).is_file()
+
+
+def test_1_1_only_adds_optional_members_to_1_0() -> None:
+    old, new = load_schema((1, 0, 0)), load_schema((1, 1, 0))
+    added = {node.path: node for node in new.nodes}.keys() - {node.path for node in old.nodes}
+    assert added == {
+        "/sessions/{session}/truth",
+        "/sessions/{session}/truth/vertices",
+        "/sessions/{session}/truth/present",
+        "/sessions/{session}/clouds/{view}/pixel_class",
+    }
+    assert not any(new.node(path).required for path in added if path.count("/") == 3 or path.endswith("pixel_class"))
+    for node in old.nodes:
+        assert (new.node(node.path).dtype, new.node(node.path).shape, new.node(node.path).required) == (
+            node.dtype,
+            node.shape,
+            node.required,
+        )
 
 
 def _template_regex(template: str) -> re.Pattern[str]:
@@ -29,7 +50,15 @@ def _template_regex(template: str) -> re.Pattern[str]:
     return re.compile(f"^{pattern}$")
 
 
-def test_every_group_dataset_and_attribute_the_writer_makes_is_documented(dataset_path: Path) -> None:
+@pytest.mark.parametrize("with_1_1_members", [False, True])
+def test_every_group_dataset_and_attribute_the_writer_makes_is_documented(
+    dataset_path: Path, tmp_path: Path, with_1_1_members: bool
+) -> None:
+    if with_1_1_members:
+        from format.builders_1_1 import write_1_1
+
+        dataset_path = tmp_path / "1.1.h5"
+        write_1_1(dataset_path)
     schema = load_schema()
     templates = [(node, _template_regex(node.path)) for node in schema.nodes]
 

@@ -115,7 +115,7 @@ def test_an_unset_complete_flag_means_the_writer_crashed(dataset_path: Path) -> 
 
 
 def test_a_newer_schema_version_asks_for_an_upgrade(dataset_path: Path) -> None:
-    corrupt(dataset_path, lambda file: file.attrs.__setitem__("schema_version", "1.1.0"))
+    corrupt(dataset_path, lambda file: file.attrs.__setitem__("schema_version", "1.2.0"))
     problems = validate(dataset_path)
     assert len(problems) == 1 and "upgrade softprop-data" in problems[0].message
     with pytest.raises(VersionError, match="upgrade softprop-data"):

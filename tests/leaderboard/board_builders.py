@@ -24,11 +24,12 @@ class Scene:
     split_sha: str
 
 
-def make_scene(root: Path) -> Scene:
-    """Twelve balloon frames in three sessions (with visibility masks), split by session."""
+def make_scene(root: Path, *, truth: bool = False) -> Scene:
+    """Twelve balloon frames in three sessions (with visibility masks), split by session; ``truth``: noiseless truth."""
     dataset = simulate(
         SimulationConfig("balloon", frames=12, sessions=3, seed=1, image_size=(16, 16), depth_size=(64, 48)),
         root / "balloon.h5",
+        truth=truth,
     )
     split = root / "split.json"
     sha = write_manifest(make_split(dataset, "session", leakage=False), split)
@@ -61,6 +62,23 @@ def _stats(mean: float) -> dict[str, float]:
     return {"count": 4.0, "mean": mean, "median": 0.8 * mean, "max": 2.0 * mean, "p90": 1.4 * mean, "p95": 1.5 * mean}
 
 
+LEGACY = "softprop-metrics/1.0"
+CURRENT = "softprop-metrics/1.1"
+SCORING_FINGERPRINT = "c" * 64
+
+
+def fake_floor(hausdorff: float, points: int | str = 10_000) -> dict[str, Any]:
+    """A floor shaped like results.json's (and a board's floor row): the oracle's scores."""
+    metrics = {"hausdorff_mm": _stats(hausdorff), "chamfer_mm": _stats(hausdorff / 10), "hd95_mm": _stats(hausdorff)}
+    return {
+        "points": points,
+        "metrics": metrics,
+        "by_session": {key: {"s01": stats} for key, stats in metrics.items()},
+        "mean_over_sessions": {key: stats["mean"] for key, stats in metrics.items()},
+        "seconds": 0.5,
+    }
+
+
 def fake_entry(
     method: str,
     hausdorff: float,
@@ -73,8 +91,17 @@ def fake_entry(
     fingerprint: str = "f" * 64,
     split: str = "toy-session-0",
     description: str = "",
+    version: str = LEGACY,
+    floor: float | None = None,
+    board_floor: float | None = None,
+    scored: str | None = None,
 ) -> Entry:
-    """An entry with results shaped like the scorer's, for ranking and rendering without scoring."""
+    """An entry with results shaped like the scorer's, for ranking and rendering without scoring.
+
+    ``version`` ``CURRENT`` makes a 1.1 entry: ``hd95_mm``, a scoring fingerprint, the results' floor
+    (``floor``: its mean Hausdorff, None where the dataset has no truth) and the board's floor row
+    (``board_floor``).
+    """
     results: dict[str, Any] = {
         "hausdorff_mm": _stats(hausdorff),
         "chamfer_mm": _stats(chamfer),
@@ -85,8 +112,15 @@ def fake_entry(
             "hausdorff_mm": {"s01": _stats(hausdorff * 0.9), "s02": _stats(hausdorff * 1.1)},
             "chamfer_mm": {"s01": _stats(chamfer), "s02": _stats(chamfer)},
         },
-        "metric_version": "softprop-metrics/1.0",
+        "metric_version": version,
     }
+    if version != LEGACY:
+        results["hd95_mm"] = _stats(0.9 * hausdorff)
+        results["floor"] = None if floor is None else fake_floor(floor, "as submitted")
+        results["floor_note"] = (
+            "the oracle" if floor is not None else "the dataset carries no noiseless truth: no floor"
+        )
+        results["scoring_fingerprint"] = SCORING_FINGERPRINT
     return Entry(
         method=method,
         authors="tests",
@@ -97,11 +131,13 @@ def fake_entry(
         split_name=split,
         split_sha256="5" * 64,
         part="test",
-        metric_version="softprop-metrics/1.0",
+        metric_version=version,
         package_version="0.1.0",
         hardware="cpu",
         submitted_utc=submitted,
-        scored_utc=submitted,
+        scored_utc=scored or submitted,
         runtime_ms_per_frame=2.0,
         results=results,
+        scoring_fingerprint=None if version == LEGACY else SCORING_FINGERPRINT,
+        board_floor=None if board_floor is None else fake_floor(board_floor),
     )

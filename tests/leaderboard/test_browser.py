@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from leaderboard.board_builders import fake_entry
+from leaderboard.board_builders import CURRENT, fake_entry
 
 from softprop_data.leaderboard.render import write_board
 
@@ -58,6 +58,8 @@ def page(tmp_path_factory: pytest.TempPathFactory) -> Path:
         fake_entry("alpha", 5.0),
         fake_entry(SCRIPT, 9.0, description=SCRIPT),
         fake_entry("knn", 4.0, dataset="balloon", fingerprint="b" * 64),
+        fake_entry("new", 6.0, version=CURRENT, floor=1.0, board_floor=1.5),
+        fake_entry("newer", 3.0, version=CURRENT, floor=1.0, board_floor=1.5),
     ]
     write_board(entries, folder)
     return folder / "index.html"
@@ -84,8 +86,15 @@ def test_the_page_shows_ranked_rows_sorts_on_click_switches_tabs_and_draws_the_c
     driver.get(page.as_uri())
     with pytest.raises(NoAlertPresentException):
         driver.switch_to.alert.text  # noqa: B018 - a submitter's <script> must never run
-    # boards sort by dataset name: balloon first, then toy
-    toy = 1
+    # the 1.1 board first, then the 1.0 boards by dataset name: balloon, then toy
+    assert driver.find_element(By.ID, "board-0").is_displayed() and _methods(driver, 0) == ["newer", "new"]
+    floor = driver.find_element(By.CSS_SELECTOR, "#board-0 table.ranking tfoot tr.floor")
+    assert "floor (oracle, not ranked)" in floor.text
+    driver.find_element(By.XPATH, '//*[@id="board-0"]//table[@class="ranking"]//th[1]/button').click()  # descending
+    assert _methods(driver, 0) == ["new", "newer"]  # sorting moves entries only: the floor stays in the footer
+    last = driver.find_elements(By.CSS_SELECTOR, "#board-0 table.ranking tr")[-1]
+    assert last.get_attribute("class") == "floor"
+    toy = 2
     driver.find_element(By.CSS_SELECTOR, f'nav.tabs button[data-board="{toy}"]').click()
     assert driver.find_element(By.ID, f"board-{toy}").is_displayed()
     assert not driver.find_element(By.ID, "board-0").is_displayed()

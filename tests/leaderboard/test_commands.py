@@ -16,6 +16,7 @@ from softprop_data.cli import main
 from softprop_data.leaderboard.public import export_public
 from softprop_data.leaderboard.render import write_board
 from softprop_data.leaderboard.store import LeaderboardStore
+from softprop_data.metrics import METRIC_VERSION
 
 SCRIPT = "<script>alert(1)</script>"
 
@@ -38,7 +39,9 @@ def test_submit_scores_the_predictions_and_stores_the_provenance(scene: Scene, t
     shown = json.loads(result.output)
     assert not shown["duplicate"] and shown["method"] == "shift2"
     assert 1.0 < shown["results"]["hausdorff_mm"]["median"] <= 2.0 + 1e-4
-    assert shown["split_sha256"] == scene.split_sha and shown["metric_version"] == "softprop-metrics/1.0"
+    assert shown["split_sha256"] == scene.split_sha and shown["metric_version"] == METRIC_VERSION
+    assert shown["version"] == "1.1.0" and shown["scoring_fingerprint"] == shown["results"]["scoring_fingerprint"]
+    assert shown["board_floor"] is None and shown["results"]["floor"] is None  # the scene carries no truth
     assert shown["dataset_name"] == "sim-balloon-seed1" and len(shown["dataset_fingerprint"]) == 64
     assert shown["runtime_ms_per_frame"] == 1.5 and shown["hardware"] == "cpu"
     assert set(shown["results"]["by_session"]["hausdorff_mm"]) and shown["package_version"]

@@ -136,3 +136,126 @@ def test_a_model_author_runs_a_baseline_on_the_public_file_and_it_scores_like_th
     for metric in ("hausdorff_mm", "chamfer_mm", "visible_hausdorff_mm", "relative_error"):
         assert from_public[metric] == from_full[metric]
     assert (tmp_path / "public" / "per_frame.csv").read_text() == (tmp_path / "full" / "per_frame.csv").read_text()
+
+
+# -- format 1.1: truth and pixel classes ------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def exported_1_1(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path, Path]:
+    """A 1.1 dataset (truth, pixel classes on kinect0), a split hiding one whole session and half of the other."""
+    from format.builders_1_1 import write_1_1
+
+    from softprop_data.splits import make_split, write_manifest
+
+    root = tmp_path_factory.mktemp("public-1.1")
+    dataset, split = root / "full.h5", root / "split.json"
+    write_1_1(dataset)
+    write_manifest(make_split(dataset, "random", ratio=(1.0, 1.0), leakage=False), split)
+    public, labels = root / "public.h5", root / "labels.h5"
+    export_public(dataset, split, public, labels)
+    return dataset, split, public, labels
+
+
+def _hidden(split: Path) -> set[str]:
+    return set(json.loads(split.read_text())["parts"]["test"]["frame_uids"])
+
+
+def test_the_public_file_keeps_training_truth_and_holds_out_the_test_frames_truth_and_pixel_classes(
+    exported_1_1: tuple[Path, Path, Path, Path],
+) -> None:
+    dataset, split, public, _ = exported_1_1
+    hidden = _hidden(split)
+    assert validate(public) == []
+    with open_dataset(dataset) as full, open_dataset(public) as shown:
+        assert shown.schema_version == (1, 1, 0) and shown.has_truth
+        for index, uid in enumerate(full.frame_uids()):
+            if uid in hidden:
+                assert shown.truth(index) is None and all(shown.view_cloud(view, index) is None for view in full.views)
+            else:
+                np.testing.assert_array_equal(shown.truth(index), full.truth(index))
+                kept = shown.view_cloud("kinect0", index)
+                assert kept is not None and kept.pixel_class is not None
+        block = shown.truth_block("s02", 0, 3)  # the whole session is hidden: held out, stored as zeros
+        assert block is not None and not block[1].any() and not block[0].any()
+        assert "visibility" not in shown.cloud_members("s01", "kinect0")  # derived masks are not stored
+    with h5py.File(public) as file:
+        classes = file["sessions/s01/clouds/kinect0/pixel_class"]
+        for local in (0, 2):  # s01's hidden frames
+            assert not classes[local].any()
+
+
+def test_the_labels_hold_the_hidden_truth_and_pixel_classes_as_labels_1_1(
+    exported_1_1: tuple[Path, Path, Path, Path],
+) -> None:
+    dataset, split, _, labels = exported_1_1
+    with h5py.File(labels) as file, open_dataset(dataset) as full:
+        rows = len(_hidden(split))
+        assert file.attrs["schema_version"] == "1.1.0"
+        assert file["truth/vertices"].shape == (rows, len(full.body.rest_shape), 3)
+        assert file["truth/present"][()].all()
+        assert file["views/kinect0/pixel_class"].shape == (rows, 12, 16)
+        assert "visibility" not in file["views/kinect0"] and "pixel_class" not in file["views/kinect1"]
+
+
+def test_public_plus_labels_reads_every_array_of_every_frame_as_the_full_file(
+    exported_1_1: tuple[Path, Path, Path, Path],
+) -> None:
+    from softprop_data.scoring.labels import open_scored_dataset
+
+    dataset, _, public, labels = exported_1_1
+    with open_dataset(dataset) as full, open_scored_dataset(public, labels) as joined:
+        assert joined.fingerprint == full.fingerprint and joined.has_truth
+        for index in range(len(full)):
+            np.testing.assert_array_equal(joined.truth(index), full.truth(index))
+            for view in full.views:
+                _assert_same_cloud(joined.view_cloud(view, index), full.view_cloud(view, index), colors=True)
+        for session in full.sessions:
+            frames = full.session_frame_count(session)
+            for start, stop in ((0, frames), (1, frames)):
+                expected, got = full.truth_block(session, start, stop), joined.truth_block(session, start, stop)
+                assert expected is not None and got is not None
+                np.testing.assert_array_equal(got[0], expected[0])
+                np.testing.assert_array_equal(got[1], expected[1])
+                for view in full.views:
+                    for colors in (False, True):
+                        both = zip(
+                            joined.view_clouds(view, session, start, stop, colors=colors),
+                            full.view_clouds(view, session, start, stop, colors=colors),
+                            strict=True,
+                        )
+                        for got_cloud, expected_cloud in both:
+                            _assert_same_cloud(got_cloud, expected_cloud, colors=colors)
+            assert joined.session_poses(session) is not None or full.session_poses(session) is None
+
+
+def _assert_same_cloud(got: object, expected: object, *, colors: bool) -> None:
+    assert (got is None) == (expected is None)
+    if got is None or expected is None:
+        return
+    for field in ("points", "visibility", "pixel_class") + (("colors",) if colors else ()):
+        left, right = getattr(got, field), getattr(expected, field)
+        assert (left is None) == (right is None), field
+        if left is not None:
+            np.testing.assert_array_equal(left, right)
+            assert left.dtype == right.dtype
+
+
+def test_labels_1_0_are_still_read_and_a_newer_major_is_refused(
+    scene: Scene, exported: tuple[Path, Path], tmp_path: Path
+) -> None:
+    from softprop_data.scoring.labels import open_scored_dataset
+
+    public, labels = exported
+    for version, readable in (("1.0.0", True), ("2.0.0", False)):
+        old = tmp_path / f"labels-{version}.h5"
+        old.write_bytes(labels.read_bytes())
+        with h5py.File(old, "r+") as file:
+            file.attrs["schema_version"] = version
+        if not readable:
+            with pytest.raises(LabelsError, match="upgrade softprop-data"):
+                open_scored_dataset(public, old)
+            continue
+        with open_scored_dataset(public, old) as joined, open_dataset(scene.dataset) as full:
+            for index in range(len(full)):
+                _assert_same_cloud(joined.view_cloud("kinect0", index), full.view_cloud("kinect0", index), colors=True)

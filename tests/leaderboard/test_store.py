@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from leaderboard.board_builders import fake_entry
+from leaderboard.board_builders import CURRENT, LEGACY, fake_entry
 
 from softprop_data.cli import main
 from softprop_data.leaderboard.errors import LeaderboardError, StoreBusyError, StoreVersionError
@@ -111,3 +111,60 @@ def test_a_lock_held_past_the_retry_timeout_is_reported_as_busy(tmp_path: Path) 
         finally:
             holder.execute("ROLLBACK")
         assert store.entries() == []
+
+
+def _as_version_2(path: Path) -> None:
+    """Turn a new store back into the layout of schema version 2 (before softprop-metrics/1.1), keeping its rows."""
+    connection = sqlite3.connect(path)
+    names = [row[1] for row in connection.execute("PRAGMA table_info(entries)")]
+    kept = [name for name in names if name not in ("scoring_fingerprint", "board_floor_json")]
+    columns = ", ".join(kept)
+    connection.executescript(
+        f"""
+        BEGIN;
+        CREATE TABLE old_entries AS SELECT {columns} FROM entries;
+        DROP TABLE entries;
+        CREATE TABLE entries (
+            id INTEGER PRIMARY KEY, {
+            ", ".join(f"{name} {'REAL' if name == 'runtime_ms_per_frame' else 'TEXT'}" for name in kept[1:])
+        },
+            UNIQUE (submission_sha256, dataset_fingerprint, split_sha256));
+        INSERT INTO entries ({columns}) SELECT {columns} FROM old_entries;
+        DROP TABLE old_entries;
+        CREATE INDEX entries_board ON entries (dataset_fingerprint, split_sha256);
+        DELETE FROM schema_version WHERE version > 2;
+        COMMIT;
+        """
+    )
+    connection.close()
+
+
+def test_a_store_of_1_0_entries_is_migrated_and_then_takes_the_1_1_entry_of_the_same_submission(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "v2.sqlite"
+    with LeaderboardStore(path) as store:
+        store.add(fake_entry("knn", 5.0))
+    _as_version_2(path)
+    with LeaderboardStore(path) as store:
+        assert store.schema_version == SCHEMA_VERSION == 3
+        rescored = store.add(fake_entry("knn", 6.0, version=CURRENT, floor=1.0, board_floor=1.5))
+        assert not rescored.duplicate  # the same predictions under 1.1: another board, another entry
+        assert store.add(fake_entry("knn", 6.0, version=CURRENT)).duplicate
+        entries = [entry for _, entry in store.entries()]
+    assert [(entry.metric_version, entry.version) for entry in entries] == [(LEGACY, "1.0.0"), (CURRENT, "1.1.0")]
+    assert entries[0] == fake_entry("knn", 5.0) and entries[1].board_floor is not None
+    assert entries[1].scoring_fingerprint == "c" * 64
+
+
+def test_a_read_only_store_of_an_older_version_is_read_as_it_is_and_never_migrated(tmp_path: Path) -> None:
+    path = tmp_path / "v2.sqlite"
+    with LeaderboardStore(path) as store:
+        store.add(fake_entry("knn", 5.0))
+    _as_version_2(path)
+    before = path.read_bytes()
+    with LeaderboardStore(path, read_only=True) as store:
+        assert store.schema_version == 2 and [entry.method for _, entry in store.entries()] == ["knn"]
+    result = CliRunner().invoke(main, ["leaderboard", "show", "--store", str(path), "--metric", "hd95_mm.mean"])
+    assert result.exit_code == 0 and "hd95_mm is not in softprop-metrics/1.0" in result.output, result.output
+    assert path.read_bytes() == before

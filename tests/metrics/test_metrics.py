@@ -10,9 +10,8 @@ from softprop_data.metrics import (
     MetricError,
     aggregate,
     aggregate_rows,
-    legacy_deepsoro,
+    legacy_deepsoro_m2,
     nearest_distances,
-    occluded_filter,
     relative_error,
     score_frame,
     score_frames_parallel,
@@ -30,6 +29,8 @@ def brute_force(pred: np.ndarray, gt: np.ndarray) -> dict[str, float]:
         "hausdorff_gt_to_pred_mm": backward.max(),
         "chamfer_mm": 0.5 * forward.mean() + 0.5 * backward.mean(),
         "chamfer_squared_mm2": 0.5 * (forward**2).mean() + 0.5 * (backward**2).mean(),
+        "hd95_mm": max(np.percentile(forward, 95), np.percentile(backward, 95)),
+        "legacy_deepsoro_m2": (forward.max() / 1000.0) ** 2,
     }
     for tau in TAUS:
         p, r = (forward <= tau).mean(), (backward <= tau).mean()
@@ -55,7 +56,7 @@ def random_case(rng: np.random.Generator, index: int) -> tuple[np.ndarray, np.nd
 
 
 def test_version() -> None:
-    assert METRIC_VERSION == "softprop-metrics/1.0"
+    assert METRIC_VERSION == "softprop-metrics/1.1"
 
 
 def test_against_brute_force_200_cases() -> None:
@@ -92,37 +93,27 @@ def test_nearest_distances_float32_and_exact() -> None:
     np.testing.assert_allclose(got, want, rtol=1e-12)
 
 
-def test_legacy_matches_official_arithmetic() -> None:
+def test_legacy_is_the_official_scripts_float32_metre_number_in_square_metres() -> None:
     rng = np.random.default_rng(7)
     for _ in range(20):
         pred, gt = rng.normal(scale=50, size=(80, 3)), rng.normal(scale=50, size=(60, 3))
-        squared = ((pred[:, None] - gt[None]) ** 2).sum(-1)
-        first = squared.min(axis=1)  # knn_points(pred, gt).dists: squared, per pred point
+        pred_m, gt_m = (pred / 1000.0).astype(np.float32), (gt / 1000.0).astype(np.float32)  # the script's tensors
+        squared = ((pred_m[:, None] - gt_m[None]) ** 2).sum(-1, dtype=np.float32)
+        first = squared.min(axis=1)  # knn_points(pred, gt).dists: squared, per pred point, m^2
         second = squared.min(axis=1)  # the script's second call, again (pred, gt)
-        official = max(first.max(), second.max())
-        assert legacy_deepsoro(pred, gt) == pytest.approx(official, rel=1e-12)
-        assert legacy_deepsoro(pred, gt) == pytest.approx(score_frame(pred, gt).hausdorff_pred_to_gt_mm ** 2)
+        official = float(max(first.max(), second.max()))
+        assert legacy_deepsoro_m2(pred, gt) == pytest.approx(official, rel=1e-5)
+        assert legacy_deepsoro_m2(pred, gt) == pytest.approx((score_frame(pred, gt).hausdorff_pred_to_gt_mm / 1e3) ** 2)
 
 
-def test_occluded_filter_hand_made() -> None:
-    intrinsics = np.array([[10.0, 0, 2.0], [0, 10.0, 1.0], [0, 0, 1]])  # 5 x 3 image
-    pose = np.eye(4)
-    pose[2, 3] = 100.0  # body origin 100 mm in front of the camera
-    visibility = np.zeros((3, 5), dtype=bool)
-    visibility[1, 2] = visibility[0, 4] = True
-    points = np.array(
-        [
-            [0.0, 0.0, 0.0],  # (u, v) = (2, 1): visible
-            [20.0, -10.0, 0.0],  # (4, 0): visible
-            [14.0, -4.0, 0.0],  # (3.4, 0.6) -> (3, 1): not visible
-            [50.0, 0.0, 0.0],  # u = 7: outside the image
-            [0.0, 0.0, -150.0],  # behind the camera
-            [0.0, 0.0, -100.0],  # on the camera plane, z = 0
-            [-4.0, 0.0, 0.0],  # u = 1.6 -> 2: visible
-        ]
-    )
-    got = occluded_filter(points, pose, intrinsics, visibility)
-    np.testing.assert_array_equal(got, [True, True, False, False, False, False, True])
+def test_hd95_is_the_larger_directed_95th_percentile_as_monai() -> None:
+    rng = np.random.default_rng(11)
+    pred, gt = rng.normal(scale=30, size=(101, 3)), rng.normal(scale=30, size=(57, 3))
+    pairwise = np.sqrt(((pred[:, None] - gt[None]) ** 2).sum(-1))
+    expected = max(np.percentile(pairwise.min(1), 95, method="linear"), np.percentile(pairwise.min(0), 95))
+    assert score_frame(pred, gt).hd95_mm == pytest.approx(expected, rel=1e-12)
+    outlier = np.concatenate([pred, [[1e4, 0.0, 0.0]]])
+    assert score_frame(outlier, gt).hd95_mm < 2 * expected < score_frame(outlier, gt).hausdorff_mm
 
 
 def test_aggregate_against_numpy() -> None:

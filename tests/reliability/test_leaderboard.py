@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from leaderboard.board_builders import Scene, fake_entry, make_scene, write_submission
+from leaderboard.board_builders import CURRENT, Scene, fake_entry, make_scene, write_submission
 from reliability.refusal import fingerprint_inputs, refused, run_cli
 
 from softprop_data.leaderboard import store as store_module
@@ -26,6 +26,7 @@ from softprop_data.leaderboard.entries import Entry, entry_file_name, entry_text
 from softprop_data.leaderboard.published import MANIFEST_NAME
 from softprop_data.leaderboard.render import write_board
 from softprop_data.leaderboard.store import LeaderboardStore
+from softprop_data.leaderboard.versions import ENTRY_VERSIONS
 
 REPOSITORY = Path(__file__).resolve().parents[2]
 SIDECARS = ("", "-wal", "-shm", "-journal")
@@ -445,12 +446,91 @@ def test_submit_accepts_predictions_trained_on_the_board_split_or_not_saying(sce
         assert len(opened.entries()) == 2
 
 
-def test_the_entry_schema_is_valid_json_schema_and_accepts_every_published_entry() -> None:
+def test_the_entry_schemas_are_valid_json_schema_and_accept_every_published_entry_by_its_version() -> None:
     jsonschema = pytest.importorskip("jsonschema")
-    schema = json.loads((REPOSITORY / "schemas" / "leaderboard-entry-1.0.json").read_text())
-    jsonschema.Draft202012Validator.check_schema(schema)
+    schemas = {
+        version: json.loads((REPOSITORY / "schemas" / name).read_text()) for version, name in ENTRY_VERSIONS.items()
+    }
+    for schema in schemas.values():
+        jsonschema.Draft202012Validator.check_schema(schema)
     published = sorted((REPOSITORY / "leaderboard" / "entries").glob("*.json"))
     assert published
     for path in published:
-        jsonschema.validate(_strict(path.read_text()), schema)
-    jsonschema.validate(json.loads(entry_text(fake_entry("knn", 5.0))), schema)
+        document = _strict(path.read_text())
+        jsonschema.validate(document, schemas[document["version"]])
+    for entry in (fake_entry("knn", 5.0), fake_entry("knn", 5.0, version=CURRENT, floor=1.0, board_floor=1.0)):
+        jsonschema.validate(json.loads(entry_text(entry)), schemas[entry.version])
+    jsonschema.validate(json.loads(entry_text(fake_entry("knn", 5.0, version=CURRENT))), schemas["1.1.0"])
+
+
+# -- metric versions: a 1.0 results file where 1.1 is needed ----------------------------------
+
+
+def _one_entry_folder(tmp_path: Path, document: dict[str, Any]) -> tuple[Path, Path]:
+    folder = tmp_path / "entries"
+    folder.mkdir()
+    bad = folder / "toy--toy-session-0--knn--6b6e6e000000--metrics-1.1.json"
+    bad.write_text(json.dumps(document))
+    return folder, bad
+
+
+def _legacy_results_in_a_1_1_entry(document: dict[str, Any]) -> None:
+    document["results"] = json.loads(entry_text(fake_entry("knn", 5.0)))["results"]
+
+
+def _legacy_results_claiming_1_1(document: dict[str, Any]) -> None:
+    _legacy_results_in_a_1_1_entry(document)
+    document["results"]["metric_version"] = CURRENT
+
+
+def _legacy_entry_claiming_1_1(document: dict[str, Any]) -> None:
+    document.update(version="1.0.0")
+
+
+@pytest.mark.parametrize(
+    ("change", "names"),
+    [
+        (_legacy_results_in_a_1_1_entry, ["softprop-metrics/1.0", "re-score", "softprop-data score"]),
+        (_legacy_results_claiming_1_1, ["softprop-metrics/1.1", "re-score", "softprop-data score"]),
+        (_set("metric_version", "softprop-metrics/1.0"), ["a 1.1 entry needs softprop-metrics/1.1", "re-score"]),
+        (_legacy_entry_claiming_1_1, ["format 1.0.0 holds softprop-metrics/1.0 results only"]),
+        (_set("scoring_fingerprint", "d" * 64), ["field scoring_fingerprint", "is not the results'"]),
+        (_set("version", "1.2.0"), ["entry format version '1.2.0'", "upgrade softprop-data"]),
+        (_set("board_floor", {"points": 10000}), ["field board_floor"]),
+    ],
+)
+def test_import_refuses_an_entry_whose_results_are_not_of_its_version_on_one_line(
+    tmp_path: Path, change: Callable[[dict[str, Any]], None], names: list[str]
+) -> None:
+    document = json.loads(entry_text(fake_entry("knn", 5.0, version=CURRENT, floor=1.0, board_floor=1.0)))
+    change(document)
+    folder, bad = _one_entry_folder(tmp_path, document)
+    store = tmp_path / "lb.sqlite"
+    refused(["leaderboard", "import", folder, "--store", store], exit_code=1, names=[bad, *names], inputs=[folder])
+    assert not store.exists()
+
+
+def test_import_takes_1_0_and_1_1_entry_files_together_each_by_its_own_schema(tmp_path: Path) -> None:
+    entries = [fake_entry("knn", 5.0), fake_entry("knn", 6.0, version=CURRENT, floor=1.0, board_floor=1.0)]
+    folder = tmp_path / "entries"
+    folder.mkdir()
+    for entry in entries:
+        (folder / entry_file_name(entry)).write_text(entry_text(entry))
+    store = tmp_path / "lb.sqlite"
+    result = run_cli(["leaderboard", "import", folder, "--store", store, "--json"])
+    assert result.exit_code == 0 and _strict(result.stdout)["added"] == 2, result.stderr
+    with LeaderboardStore(store, read_only=True) as opened:
+        assert sorted((entry for _, entry in opened.entries()), key=lambda entry: entry.version) == entries
+
+
+def test_a_stored_1_1_row_with_a_broken_floor_is_left_out_of_show_and_stops_render(tmp_path: Path) -> None:
+    good = fake_entry("knn", 5.0, version=CURRENT, floor=1.0, board_floor=1.0)
+    store = _store(tmp_path / "lb.sqlite", good, fake_entry("bad", 7.0, version=CURRENT, floor=1.0, board_floor=1.0))
+    connection = sqlite3.connect(store)
+    connection.execute("UPDATE entries SET board_floor_json = ? WHERE method = 'bad'", ('{"points": "many"}',))
+    connection.commit()
+    connection.close()
+    result = run_cli(_show(store))
+    assert result.exit_code == 0 and "knn" in result.stdout and "bad" not in result.stdout
+    assert "entry 2 ('bad')" in result.stderr and "board_floor" in result.stderr
+    refused(_render(store, tmp_path / "site"), exit_code=1, names=[store, "entry 2"], inputs=_store_files(store))

@@ -17,6 +17,7 @@ from softprop_data.cli import main
 from softprop_data.format import open_dataset
 from softprop_data.scoring import SubmissionError, SubmissionInfo, SubmissionWriter
 from softprop_data.scoring import submission as submission_module
+from softprop_data.scoring.results import ScoreResults
 from softprop_data.scoring.rows import limit_openmp
 from softprop_data.scoring.score import score_submission
 from softprop_data.simulate import SimulationConfig, simulate
@@ -67,7 +68,9 @@ def test_scoring_the_ground_truth_gives_zero_hausdorff_and_full_f_score(
     results = json.loads((output / "results.json").read_text())
     assert results["hausdorff_mm"]["max"] == 0.0 and results["chamfer_mm"]["mean"] == 0.0
     assert results["fscore@5mm"]["mean"] == 1.0 and results["relative_error"] == 0.0
-    assert results["metric_version"] == "softprop-metrics/1.0"
+    assert results["metric_version"] == "softprop-metrics/1.1" and results["hd95_mm"]["max"] == 0.0
+    assert results["legacy_deepsoro_m2"]["max"] == 0.0 and len(results["scoring_fingerprint"]) == 64
+    assert results["visibility"]["radius_factor"] == 2.5 and isinstance(results["floor_note"], str)
     assert results["split_sha256"] == setup["sha"] and len(results["submission_sha256"]) == 64
     assert results["visible_hausdorff_mm"]["max"] == 0.0
     rows = list(csv.DictReader((output / "per_frame.csv").open()))
@@ -84,7 +87,16 @@ def test_the_returned_results_are_the_results_file_and_name_the_plots(
     scored = score_submission(setup["dataset"], setup["split"], write_submission(setup, tmp_path / "gt.h5"), output)
     assert scored.results == json.loads((output / "results.json").read_text())
     assert scored.scores.plots == ("hausdorff_histogram.png", "hausdorff_by_session.png")
-    assert list(scored.results)[-3:] == ["frames", "scored_frame_views", "plots"]
+    assert list(scored.results)[-7:] == [
+        "frames",
+        "scored_frame_views",
+        "plots",
+        "floor",
+        "floor_note",
+        "scoring_fingerprint",
+        "visibility",
+    ]
+    assert ScoreResults.from_dict(scored.results, require="1.1") == scored.scores
     assert scored.scores.frames == scored.results["frames"] and "visible_hausdorff_mm" in scored.scores.metrics
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 from collections import Counter
 from pathlib import Path
@@ -12,8 +13,11 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
+import softprop_data
+from softprop_data._open3d import open3d
 from softprop_data.errors import OutputExistsError
 from softprop_data.format import open_dataset, validate
+from softprop_data.records.dataset import ExternalView, PixelClass
 from softprop_data.records.messages import ImageMessage
 from softprop_data.simulate import Simulation, SimulationConfig, SimulationError, simulate
 
@@ -68,15 +72,55 @@ def test_source_date_epoch_makes_the_bytes_identical(tmp_path: Path, monkeypatch
         assert file.attrs["created_utc"] == "2023-11-14T22:13:20.000000Z"
 
 
-def test_an_existing_dataset_or_truth_file_is_refused_unless_overwrite(tmp_path: Path) -> None:
+V1_BYTES = {
+    "balloon": (
+        "86dedef5208ee27299d2dcbdf0a59b10060f1ca85f889cd3938e8afb372da976",
+        "f6eb2c26bf94c60b51fc9efe4802f49f93b4b35caaca115034e75c58dffb8912",
+    ),
+    "toy": (
+        "95f4e2198b33139df3435370c316df7caaacfa1e31042ebe1d7d098813c4f1db",
+        "93a99cf10c62a434e44ce1b15d7daa1b48277eee8a4508cab474c3b164955695",
+    ),
+}
+"""(file sha256, content fingerprint) of ``v1_config(body)`` as the simulator wrote it before format 1.1 (commit
+d5da812, softprop-data 0.1.0, h5py 3.16, SOURCE_DATE_EPOCH 1700000000): without --truth the bytes must not move."""
+
+
+def v1_config(body: str) -> SimulationConfig:
+    views = 2 if body == "balloon" else 1
+    return SimulationConfig(
+        body,  # type: ignore[arg-type]
+        frames=4 if views == 2 else 3,
+        sessions=views,
+        seed=3,
+        views=views,
+        image_size=(16, 16),
+        depth_size=(48, 36),
+    )
+
+
+@pytest.mark.parametrize("body", sorted(V1_BYTES))
+def test_without_truth_the_output_is_the_format_1_0_file_byte_for_byte(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, body: str
+) -> None:
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
+    monkeypatch.setattr(softprop_data, "__version__", "0.1.0")  # the writer's version is in the bytes
+    path = simulate(v1_config(body), tmp_path / f"{body}.h5")
+    with open_dataset(path) as dataset:
+        fingerprint = dataset.fingerprint
+    with h5py.File(path) as file:
+        assert file.attrs["schema_version"] == "1.0.0"
+    assert (hashlib.sha256(path.read_bytes()).hexdigest(), fingerprint) == V1_BYTES[body]
+
+
+def test_an_existing_dataset_is_refused_unless_overwrite_and_truth_writes_no_side_file(tmp_path: Path) -> None:
     config, path = small("finger", frames=2, sessions=1), tmp_path / "f.h5"
-    truth = tmp_path / "f.h5.truth.h5"
-    truth.write_text("keep me")
-    with pytest.raises(OutputExistsError, match=r"f\.h5\.truth\.h5 already exists; pass --overwrite"):
+    path.write_text("keep me")
+    with pytest.raises(OutputExistsError, match=r"f\.h5 already exists; pass --overwrite"):
         simulate(config, path, truth=True)
-    assert not path.exists() and truth.read_text() == "keep me"
+    assert path.read_text() == "keep me"
     simulate(config, path, truth=True, overwrite=True)
-    assert h5py.is_hdf5(truth) and validate(path) == []
+    assert sorted(item.name for item in tmp_path.iterdir()) == ["f.h5"]
     with pytest.raises(OutputExistsError, match="already exists"):
         simulate(config, path)
     with pytest.raises(OutputExistsError, match="is a folder"):
@@ -91,22 +135,114 @@ def test_two_views_alternate_so_each_frame_has_exactly_one(tmp_path: Path) -> No
     assert present[0].tolist() == [True, False] * 4
 
 
-def test_hands_hide_the_balloon_and_hidden_points_are_not_ground_truth(tmp_path: Path) -> None:
-    path = simulate(small("balloon", frames=24, sessions=1, depth_size=(160, 120)), tmp_path / "b.h5", truth=True)
-    with h5py.File(path) as data, h5py.File(tmp_path / "b.h5.truth.h5") as truth:
-        occlusion = truth["s01/occlusion/kinect0"][()]
-        visibility = data["sessions/s01/clouds/kinect0/visibility"][()]
-        assert truth["s01/vertices"].shape == (24, *Simulation(small("balloon")).body.rest.vertices.shape)
-    assert occlusion.any(), "the hands never covered the balloon"
-    assert not (occlusion & visibility).any()
+def project(points: np.ndarray, view: ExternalView, world_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel rows and columns of body-frame points in ``view`` (pixel centres at integers)."""
+    view_body = np.linalg.inv(view.extrinsics) @ world_body
+    camera = points.astype(np.float64) @ view_body[:3, :3].T + view_body[:3, 3]
+    k = view.intrinsics
+    columns = np.rint(camera[:, 0] / camera[:, 2] * k[0, 0] + k[0, 2]).astype(int)
+    rows = np.rint(camera[:, 1] / camera[:, 2] * k[1, 1] + k[1, 2]).astype(int)
+    return rows, columns
 
 
-def test_internal_images_change_with_the_shape(tmp_path: Path) -> None:
+def test_hands_hide_the_balloon_and_hidden_points_are_not_ground_truth() -> None:
+    simulation = Simulation(small("balloon", frames=24, sessions=1, depth_size=(160, 120)))
+    occluded = 0
+    for frame in simulation.frames(0, truth=True):
+        (name, cloud), world_body = next(iter(frame.clouds.items())), np.eye(4)
+        assert cloud.pixel_class is not None and cloud.visibility is None  # pixel classes supersede the mask
+        assert cloud.pixel_class.shape == (120, 160) and cloud.pixel_class.dtype == np.uint8
+        occluded += int((cloud.pixel_class == PixelClass.OCCLUDER).sum())
+        rows, columns = project(cloud.points, simulation.views[0], world_body)
+        assert (cloud.pixel_class[rows, columns] == PixelClass.BODY).all(), f"{name}: a ground-truth point off the body"
+    assert occluded > 0, "the hands never covered the balloon"
+
+
+@pytest.mark.parametrize("body", ["toy", "balloon"])
+def test_truth_is_the_deformed_rest_mesh_in_the_body_frame_under_the_measured_points(body: str) -> None:
+    o3d = open3d()
+    simulation = Simulation(small(body, frames=4, sessions=1))
+    rest = simulation.body.rest
+    for frame in simulation.frames(0, truth=True):
+        assert frame.truth is not None and frame.truth.dtype == np.float32 and frame.truth.shape == rest.vertices.shape
+        assert np.abs(frame.truth - rest.vertices).max() > 1.0  # deformed
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(o3d.core.Tensor(frame.truth), o3d.core.Tensor(rest.faces.astype(np.uint32)))
+        (cloud,) = frame.clouds.values()
+        distance = scene.compute_distance(o3d.core.Tensor(cloud.points.astype(np.float32))).numpy()
+        assert np.median(distance) < 2.0  # Kinect noise (mm): the truth is in the body frame, in mm
+        if body == "balloon":  # the toy's tags are flat quads standing off its belly (up to ~30 mm)
+            assert distance.max() < 6.0
+        world_body = np.eye(4) if frame.pose is None else frame.pose.matrix  # the toy moves in the world
+        rows, columns = project(cloud.points, simulation.views[0], world_body)
+        assert cloud.pixel_class is not None and (cloud.pixel_class[rows, columns] == PixelClass.BODY).all()
+
+
+def test_truth_changes_no_random_stream_and_its_body_pixels_cover_the_visibility_mask() -> None:
+    simulation = Simulation(small("balloon", frames=6, sessions=2, views=2))
+    for session in range(2):
+        for plain, with_truth in zip(simulation.frames(session), simulation.frames(session, truth=True), strict=True):
+            assert plain.truth is None and with_truth.truth is not None
+            assert plain.time_ns == with_truth.time_ns and plain.clouds.keys() == with_truth.clouds.keys()
+            for camera, image in plain.images.items():
+                np.testing.assert_array_equal(image, with_truth.images[camera])
+            for view, cloud in plain.clouds.items():
+                other = with_truth.clouds[view]
+                np.testing.assert_array_equal(cloud.points, other.points)
+                np.testing.assert_array_equal(cloud.colors, other.colors)
+                assert cloud.visibility is not None and other.pixel_class is not None and cloud.pixel_class is None
+                assert not (cloud.visibility & (other.pixel_class != PixelClass.BODY)).any()
+
+
+@pytest.fixture(scope="module")
+def balloon_with_truth(tmp_path_factory: pytest.TempPathFactory) -> tuple[SimulationConfig, Path, Path]:
+    """The same two-view balloon simulation written with and without --truth."""
+    folder, config = tmp_path_factory.mktemp("truth"), small("balloon", frames=6, sessions=2, views=2)
+    return config, simulate(config, folder / "truth.h5", truth=True), simulate(config, folder / "plain.h5")
+
+
+def test_truth_goes_into_the_dataset_as_format_1_1_and_keeps_the_content_fingerprint(
+    balloon_with_truth: tuple[SimulationConfig, Path, Path],
+) -> None:
+    config, path, plain_path = balloon_with_truth
+    assert validate(path) == []
+    with h5py.File(path) as file, h5py.File(plain_path) as plain:
+        assert file.attrs["schema_version"] == "1.1.0" and plain.attrs["schema_version"] == "1.0.0"
+        assert "truth" in file["sessions/s01"] and "truth" not in plain["sessions/s01"]
+        assert (
+            "pixel_class" in file["sessions/s01/clouds/kinect0"]
+            and "visibility" in plain["sessions/s01/clouds/kinect0"]
+        )
+        assert "visibility" not in file["sessions/s01/clouds/kinect0"]  # pixel classes supersede the mask
+        assert file["sessions/s01/truth"].attrs["source"] == "simulator"
+    simulation = Simulation(config)
+    with open_dataset(path) as dataset, open_dataset(plain_path) as plain_dataset:
+        assert dataset.fingerprint == plain_dataset.fingerprint
+        assert dataset.has_truth and not plain_dataset.has_truth
+        assert dataset.body.rest_shape is not None and dataset.body.rest_faces is not None
+        np.testing.assert_array_equal(dataset.body.rest_faces, simulation.body.rest.faces)
+        index = 0
+        for session in range(config.sessions):
+            for frame in simulation.frames(session, truth=True):
+                np.testing.assert_array_equal(dataset.truth(index), frame.truth)
+                for view in dataset.views:
+                    stored, plain_cloud = dataset.view_cloud(view, index), plain_dataset.view_cloud(view, index)
+                    if view not in frame.clouds:
+                        assert stored is None
+                        continue
+                    assert stored is not None and stored.pixel_class is not None and plain_cloud is not None
+                    np.testing.assert_array_equal(stored.pixel_class, frame.clouds[view].pixel_class)
+                    np.testing.assert_array_equal(stored.points, plain_cloud.points)
+                    assert stored.visibility is not None
+                    np.testing.assert_array_equal(stored.visibility, stored.pixel_class == PixelClass.BODY)
+                index += 1
+
+
+def test_internal_images_change_with_the_shape() -> None:
     config = small("toy", frames=40, sessions=1, image_size=(32, 32), depth_size=(64, 48))
-    path = simulate(config, tmp_path / "t.h5", truth=True)
-    with open_dataset(path) as dataset, h5py.File(tmp_path / "t.h5.truth.h5") as truth:
-        vertices = truth["s01/vertices"][()]
-        images = np.stack([np.concatenate(list(dataset.images(i).values()), axis=-1) for i in range(40)]).astype(float)
+    frames = list(Simulation(config).frames(0, truth=True))
+    vertices = np.stack([frame.truth for frame in frames if frame.truth is not None])
+    images = np.stack([np.concatenate(list(frame.images.values()), axis=-1) for frame in frames]).astype(float)
     pairs = np.random.default_rng(0).integers(0, 40, size=(200, 2))
     image_change = [np.abs(images[a] - images[b]).mean() for a, b in pairs]
     shape_change = [np.linalg.norm(vertices[a] - vertices[b], axis=1).mean() for a, b in pairs]
