@@ -47,6 +47,16 @@ METHODS = ("knn", "rest", "deepsoro")
 STAGES_FILE = "stages.json"
 
 
+def _fractions(leakage: dict[str, Any]) -> str:
+    """The leakage report's two near-duplicate fractions, image space and shape space, as one phrase."""
+    image = f"image space {float(leakage['near_duplicate_fraction']):.0%}"
+    if leakage.get("shape_near_duplicate_fraction") is None:
+        return f"{image}, shape space not measured (a v1 preset's split)"
+    shape = float(leakage["shape_near_duplicate_fraction"])
+    threshold = float(leakage["shape_threshold_mm"])
+    return f"{image}, shape space {shape:.0%} ({leakage['shape_distance']} < {threshold:.2f} mm)"
+
+
 @dataclass(frozen=True)
 class DemoPlan:
     """The demo's sizes: small versions of the presets and a CPU training budget."""
@@ -181,8 +191,11 @@ class _Demo:
         for path in splits.values():
             manifest = json.loads(path.read_text())
             counts = ", ".join(f"{part} {len(body['frame_uids'])}" for part, body in manifest["parts"].items())
-            verdict = (manifest.get("leakage") or {}).get("verdict", "")
+            leakage = manifest.get("leakage") or {}
+            verdict = leakage.get("verdict", "")
             self.echo(f"    {path.name}: {counts}" + (f"; {verdict}" if verdict else ""))
+            if leakage:
+                self.echo(f"      near-duplicates: {_fractions(leakage)}")
         return splits
 
     # -- 4 and 5: methods and scores -----------------------------------------------------------

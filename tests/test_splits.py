@@ -22,7 +22,7 @@ from softprop_data.splits import (
     write_split,
 )
 
-SCHEMA = Path(__file__).resolve().parents[1] / "schemas" / "split-1.0.json"
+SCHEMA = Path(__file__).resolve().parents[1] / "schemas" / "split-1.1.json"
 
 
 @pytest.fixture(scope="module")

@@ -105,7 +105,12 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
     "--truth",
     is_flag=True,
     help="hdf5: also store, inside the dataset (format 1.1), each frame's noiseless deformed body "
-    "and each view's pixel classes (body / occluder / background).",
+    "and each view's pixel classes (body / occluder / background); v2 presets always do.",
+)
+@click.option(
+    "--fixed-cameras",
+    is_flag=True,
+    help="v2 presets only: keep each internal camera at its rest pose instead of riding its part (an ablation).",
 )
 @overwrite_option()
 @json_option("Print what was written as a JSON object.")
@@ -124,6 +129,7 @@ def simulate(
     fov_deg: float | None,
     image_encoding: str,
     truth: bool,
+    fixed_cameras: bool,
     overwrite: bool,
     as_json: bool,
 ) -> None:
@@ -132,7 +138,7 @@ def simulate(
     from softprop_data.simulate.presets import Rendering, SimulationUsageError, requested_config
 
     rendering = Rendering(views=views, image_size=(image_size, image_size), depth_size=depth_size, fov_deg=fov_deg)
-    given = given_options("body", "scale", "frames", "sessions", "seed", *rendering)
+    given = given_options("body", "scale", "frames", "sessions", "seed", "fixed_cameras", *rendering)
     try:
         config = requested_config(
             preset,
@@ -143,6 +149,7 @@ def simulate(
             seed=seed,
             rendering=rendering,
             given=given,
+            fixed_cameras=fixed_cameras,
         )
     except SimulationUsageError as error:
         raise click.UsageError(str(error)) from None
@@ -169,6 +176,8 @@ def simulate(
                 "preset": preset,
                 "scale": scale if preset else None,
                 "config_sha256": config.sha256(),
+                "generation": config.generation,
+                "truth": fmt == "hdf5" and (truth or config.generation == 2),
             }
         )
     else:

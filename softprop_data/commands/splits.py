@@ -26,7 +26,19 @@ if TYPE_CHECKING:
 
 __all__ = ["COMMANDS"]
 
-_SPLIT_OPTIONS = ("method", "seed", "ratio", "val_ratio", "test_sessions", "fold", "folds", "by", "block_s", "gap_ms")
+_SPLIT_OPTIONS = (
+    "method",
+    "seed",
+    "ratio",
+    "val_ratio",
+    "test_sessions",
+    "val_sessions",
+    "fold",
+    "folds",
+    "by",
+    "block_s",
+    "gap_ms",
+)
 
 
 def _ratio(ctx: click.Context, param: click.Parameter, value: str) -> tuple[float, float]:
@@ -61,6 +73,7 @@ def _ratio(ctx: click.Context, param: click.Parameter, value: str) -> tuple[floa
     help="Share of all frames for a validation part, in [0, 1).",
 )
 @click.option("--test-sessions", multiple=True, help="session: these sessions are the test part (repeatable).")
+@click.option("--val-sessions", multiple=True, help="session: these sessions are the val part (repeatable).")
 @click.option(
     "--fold",
     type=click.IntRange(min=0),
@@ -103,6 +116,7 @@ def split(
     ratio: tuple[float, float],
     val_ratio: float,
     test_sessions: tuple[str, ...],
+    val_sessions: tuple[str, ...],
     fold: int,
     folds: int,
     by: str,
@@ -127,7 +141,7 @@ def split(
     if preset is not None:
         _official_split(Path(target), preset, output, overwrite, as_json)
         return
-    options = SplitOptions(ratio, val_ratio, test_sessions, fold, folds, by, block_s, gap_ms)
+    options = SplitOptions(ratio, val_ratio, test_sessions, fold, folds, by, block_s, gap_ms, val_sessions)
     written = write_split(
         Path(target),
         method,  # type: ignore[arg-type]
@@ -165,8 +179,17 @@ def _echo_split(manifest: SplitManifest, sha256: str, as_json: bool, path: Path 
     click.echo(f"  dataset {manifest.dataset_name}, fingerprint {manifest.dataset_fingerprint}")
     for part in manifest.parts:
         click.echo(f"  {part.name:<8}{len(part.frame_uids)} frames from sessions {', '.join(part.sessions)}")
-    if manifest.leakage is not None:
-        click.echo(f"  {manifest.leakage.verdict}")
+    leakage = manifest.leakage
+    if leakage is not None:
+        click.echo(f"  {leakage.verdict}")
+        click.echo(f"  near-duplicates: image space {leakage.near_duplicate_fraction:.1%}", nl=False)
+        if leakage.has_shape:
+            click.echo(
+                f", shape space {leakage.shape_near_duplicate_fraction:.1%} "
+                f"({leakage.shape_distance}, threshold {leakage.shape_threshold_mm:.3g} mm)"
+            )
+        else:
+            click.echo(", shape space not measured (manifest 1.0)")
 
 
 COMMANDS: list[click.Command] = [split]

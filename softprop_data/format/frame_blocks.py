@@ -163,6 +163,12 @@ class SessionReads:
             )
         if present.shape != (frames,) or present.dtype != np.bool_:
             raise self.wrong(f"{base}/truth/present", f"is {present.dtype} {present.shape}, not ({frames},) bool")
+        highest = int(np.max(body.rest_faces, initial=-1))
+        if highest >= count:
+            raise self.wrong(
+                f"{base}/truth/vertices",
+                f"holds {count} vertices per frame but /body/rest_faces indexes vertex {highest}",
+            )
         if stop - start > 1 and (stop - start) * count * 3 * vertices.dtype.itemsize > MAX_READ_BYTES:
             middle = (start + stop) // 2
             halves = [self.truth_block(session, body, frames, *part) for part in ((start, middle), (middle, stop))]

@@ -1,9 +1,12 @@
 """``validate``'s rules for the members format 1.1 added that the format document cannot express.
 
 Per view, ``pixel_class`` holds PixelClass values (0..3) and is all 0 where the view is absent. Per
-session, ``truth`` needs ``/body/rest_shape`` and ``/body/rest_faces`` (the mesh it deforms), and a
-frame whose ``truth/present`` is false stores zero vertices. A file that says it is 1.0.0 holds none
-of these members. Large members are read a block of frames at a time.
+session, ``truth`` needs ``/body/rest_shape`` and ``/body/rest_faces`` (the mesh it deforms; the
+document holds its vertex count to the rest shape's, the body checks the faces' indexes against
+that), and a frame whose ``truth/present`` is false stores zero vertices. A public file
+(``export-public``) carries no truth for its hidden frames (those without a cloud in any view). A
+file that says it is 1.0.0 holds none of these members. Large members are read a block of frames
+at a time.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import h5py
 import numpy as np
 
 from softprop_data.errors import DatasetError
+from softprop_data.format.public import PUBLIC_OF_ATTRIBUTE
 from softprop_data.format.safety import MAX_READ_BYTES, read_whole
 from softprop_data.records.dataset import PixelClass
 
@@ -74,6 +78,8 @@ class Rules11:
         if not isinstance(vertices, h5py.Dataset) or vertices.ndim != 3 or vertices.dtype.kind != "f":
             return
         present = self._flags(group.get("present"), vertices.shape[0])
+        if present is not None and PUBLIC_OF_ATTRIBUTE in file.attrs:
+            self._check_public(file, base, present)
         if present is None or present.all():
             return
         for start, block in _blocks(vertices, rows=np.flatnonzero(~present)):
@@ -84,6 +90,25 @@ class Rules11:
                     "holds vertices but truth/present is false there; held-out truth is stored as zeros",
                 )
                 return
+
+    def _check_public(self, file: h5py.File, base: str, present: np.ndarray[Any, Any]) -> None:
+        """A public file's hidden frames (no cloud in any view) carry no truth (``truth/present`` false)."""
+        clouds = file.get(f"{base}/clouds")
+        if not isinstance(clouds, h5py.Group):
+            return
+        seen = np.zeros(len(present), dtype=np.bool_)
+        for view in clouds.values():
+            flags = self._flags(view.get("present") if isinstance(view, h5py.Group) else None, len(present))
+            if flags is None:
+                return  # the document's checks reported it
+            seen |= flags
+        leaked = np.flatnonzero(present & ~seen)
+        if len(leaked):
+            self.report(
+                f"{base}/truth/present[{int(leaked[0])}]",
+                f"is true for a hidden frame of a public file ({len(leaked)} such): a public file must not carry "
+                "the hidden frames' truth; export it again with softprop-data export-public",
+            )
 
     def check_version(self) -> None:
         """A file that says it is older than 1.1 holds no 1.1 member."""

@@ -117,7 +117,25 @@ def _write_public(
     with writer:
         for session in dataset.sessions.values():
             _write_session(writer, dataset, session, hidden, progress)
+    _refuse_hidden_truth(destination, hidden)
     return writer.fingerprint
+
+
+def _refuse_hidden_truth(public: Path, hidden: set[str]) -> None:
+    """The public file just written carries no truth for a hidden frame (checked before it is renamed into place)."""
+    with open_dataset(public) as written:
+        for session in written.sessions:
+            block = written.truth_block(session, 0, written.session_frame_count(session))
+            if block is None:
+                continue
+            first = written.session_range(session).start
+            uids = written.frame_uids()[first : first + len(block[1])]
+            leaked = [uid for uid, present in zip(uids, block[1].tolist(), strict=True) if present and uid in hidden]
+            if leaked:
+                raise LeaderboardError(
+                    f"{public}: /sessions/{session}/truth holds the truth of hidden frame {leaked[0]}; a public file "
+                    "must not carry it; please report this"
+                )
 
 
 def export_public(

@@ -319,6 +319,26 @@ class LabelledDataset(SoftPropDataset):
             raise LabelsError(f"{labels.path}: frame {unknown[0]} is not in {path} ({len(unknown)} such)")
         rest = self.body.rest_shape
         labels.check(self.views, None if rest is None else len(rest))
+        self._refuse_hidden_truth()
+
+    def _refuse_hidden_truth(self) -> None:
+        """A public file must not carry the truth of the frames its labels hold (``truth/present`` false there)."""
+        uids = self.frame_uids()
+        for session in self.sessions:
+            node = self.file.get(f"sessions/{session}/truth/present")
+            frames = self.session_frame_count(session)
+            if not isinstance(node, h5py.Dataset) or node.shape != (frames,) or node.dtype != np.bool_:
+                continue  # no truth, or a damaged member the reader refuses when it is read
+            present = np.asarray(node[()], dtype=np.bool_)
+            first = self.session_range(session).start
+            for local in np.flatnonzero(present).tolist():
+                uid = uids[first + local]
+                if uid in self.labels.row_of:
+                    raise LabelsError(
+                        f"{self.path}: /sessions/{session}/truth/present[{local}] is true for hidden frame {uid}: "
+                        "a public file must not carry the hidden frames' truth; export it again with "
+                        "softprop-data export-public"
+                    )
 
     def _hidden(self, session_id: str, start: int, stop: int) -> tuple[list[int], list[int]]:
         """Of frames ``start:stop`` of a session, the positions that are labelled and their labels rows."""

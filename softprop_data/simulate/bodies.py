@@ -25,7 +25,19 @@ from softprop_data.simulate.geometry import axis_angle, look_at, rigid, rotate_a
 from softprop_data.simulate.meshes import TriangleMesh, capsule, ellipsoid, paint_patches, rounded_box_tube, sphere
 from softprop_data.simulate.motion import Operator
 
-__all__ = ["BODIES", "Balloon", "CameraMount", "Deformed", "Finger", "SoftBody", "TagSpec", "Toy", "make_body"]
+__all__ = [
+    "BODIES",
+    "Balloon",
+    "CameraMount",
+    "Deformed",
+    "Finger",
+    "SoftBody",
+    "TagSpec",
+    "Toy",
+    "concatenate_meshes",
+    "limb_frame",
+    "make_body",
+]
 
 FloatArray = npt.NDArray[np.floating[Any]]
 BodyName = Literal["balloon", "toy", "finger"]
@@ -53,9 +65,10 @@ class TagSpec:
 class Deformed:
     vertices: FloatArray  # (V, 3) body frame
     occluders: TriangleMesh | None = None  # hands and forearms, body frame
+    cameras: tuple[FloatArray, ...] | None = None  # v2: T_body_camera of each internal camera this frame
 
 
-def _concatenate(meshes: list[TriangleMesh]) -> tuple[TriangleMesh, npt.NDArray[np.int32]]:
+def concatenate_meshes(meshes: list[TriangleMesh]) -> tuple[TriangleMesh, npt.NDArray[np.int32]]:
     vertices, faces, parts = [], [], []
     offset = 0
     for index, mesh in enumerate(meshes):
@@ -86,7 +99,10 @@ class SoftBody(ABC):
     def __post_init__(self) -> None:
         self._build()
         self.inner_colors = paint_patches(
-            self.rest.vertices, np.random.default_rng([self.seed, 7]), patches=self._patches()
+            self.rest.vertices,
+            np.random.default_rng([self.seed, 7]),
+            patches=self._patches(),
+            tie_robust=self._tie_robust_paint(),
         )
 
     @abstractmethod
@@ -94,6 +110,10 @@ class SoftBody(ABC):
 
     def _patches(self) -> int:
         return 80
+
+    def _tie_robust_paint(self) -> bool:
+        """Generation 2 bodies paint ties the same on every CPU; generation 1 keeps its published colours."""
+        return False
 
     @abstractmethod
     def deform(self, state: FloatArray, operator: Operator) -> Deformed: ...
@@ -119,7 +139,7 @@ class SoftBody(ABC):
         return TriangleMesh(corners, np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32))
 
 
-def _limb_frame(axis: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+def limb_frame(axis: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     axis = axis / np.linalg.norm(axis)
     helper = np.array([0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
     first = np.cross(axis, helper)
@@ -173,15 +193,15 @@ class Balloon(SoftBody):
             vertices[inside] = centre + offset[inside] / distance[inside, None] * self.HAND_RADIUS
             occluders.append(self._place_hand(centre, direction))
         vertices = vertices * (1.0 + 0.0004 * sum(presses))  # the squeezed air bulges the rest out
-        mesh, _ = _concatenate(occluders) if occluders else (None, None)
+        mesh, _ = concatenate_meshes(occluders) if occluders else (None, None)
         return Deformed(vertices, mesh)
 
     def _place_hand(self, centre: FloatArray, direction: FloatArray) -> TriangleMesh:
-        axis, first, second = _limb_frame(direction)
+        axis, first, second = limb_frame(direction)
         frame = np.column_stack([first, second, axis])
         hand = TriangleMesh(self._hand.vertices + centre, self._hand.faces)
         forearm = TriangleMesh(self._forearm.vertices @ frame.T + centre + axis * 25.0, self._forearm.faces)
-        mesh, _ = _concatenate([hand, forearm])
+        mesh, _ = concatenate_meshes([hand, forearm])
         return mesh
 
     def view_poses(self, count: int) -> list[FloatArray]:
@@ -219,12 +239,12 @@ class Toy(SoftBody):
         torso = ellipsoid(self.TORSO_AXES, rings=36, segments=48)
         parts = [TriangleMesh(torso.vertices + self.TORSO_CENTRE, torso.faces)]
         for limb in self.limbs:
-            axis, first, second = _limb_frame(limb.axis)
+            axis, first, second = limb_frame(limb.axis)
             tube = capsule(limb.length, limb.radius, rings=30, segments=24)
             parts.append(
                 TriangleMesh(tube.vertices @ np.column_stack([first, second, axis]).T + limb.joint, tube.faces)
             )
-        self.rest, self.part_of_vertex = _concatenate(parts)
+        self.rest, self.part_of_vertex = concatenate_meshes(parts)
         torso_camera = look_at(self.TORSO_CENTRE, self.TORSO_CENTRE + np.array([0.0, 1.0, 0.2]))
         self.cameras = [CameraMount("body", torso_camera, 110.0)]
         for limb in self.limbs:
@@ -249,7 +269,7 @@ class Toy(SoftBody):
         for index, limb in enumerate(self.limbs):
             first_angle, second_angle, bend = state[1 + 3 * index : 4 + 3 * index] * operator.amplitude
             selected = self.part_of_vertex == index + 1
-            axis, first, second = _limb_frame(limb.axis)
+            axis, first, second = limb_frame(limb.axis)
             points = vertices[selected]
             along = np.clip((points - limb.joint) @ axis, 0.0, None)
             points = rotate_about(points, first, bend * limb.max_bend * along / limb.length, limb.joint)

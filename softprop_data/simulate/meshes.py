@@ -11,7 +11,16 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["TriangleMesh", "capsule", "ellipsoid", "paint_patches", "revolve", "rounded_box_tube", "sphere"]
+__all__ = [
+    "TriangleMesh",
+    "capsule",
+    "ellipsoid",
+    "paint_patches",
+    "revolve",
+    "rounded_box_tube",
+    "sphere",
+    "surface_samples",
+]
 
 FloatArray = npt.NDArray[np.floating[Any]]
 
@@ -109,14 +118,36 @@ def rounded_box_tube(length: float, width: float, height: float, rings: int = 60
 
 
 def paint_patches(
-    vertices: FloatArray, rng: np.random.Generator, patches: int = 60, saturation: float = 0.8
+    vertices: FloatArray,
+    rng: np.random.Generator,
+    patches: int = 60,
+    saturation: float = 0.8,
+    tie_robust: bool = False,
 ) -> npt.NDArray[np.uint8]:
-    """Random colour patches: each vertex takes the colour of its nearest random patch centre."""
+    """Random colour patches: each vertex takes the colour of its nearest random patch centre.
+
+    ``tie_robust`` (generation 2) rounds the squared distances to 1e-6 mm² first, so that a vertex equidistant
+    from two centres takes the first on every CPU: mesh vertices come from numpy's sin and cos, whose SIMD code
+    differs by CPU in the last bits.
+    """
     centres = vertices[rng.choice(len(vertices), size=min(patches, len(vertices)), replace=False)]
     palette = rng.uniform(0.0, 1.0, size=(len(centres), 3))
     grey = palette.mean(axis=1, keepdims=True)
     palette = (
         grey + saturation * (palette - grey) / np.maximum(np.abs(palette - grey).max(axis=1, keepdims=True), 1e-6) * 0.5
     )
-    nearest = np.argmin(((vertices[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2), axis=1)
+    squared = ((vertices[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
+    nearest = np.argmin(np.round(squared, 6) if tie_robust else squared, axis=1)
     return np.asarray(np.clip(palette[nearest] * 255.0, 0, 255), dtype=np.uint8)
+
+
+def surface_samples(mesh: TriangleMesh, count: int, rng: np.random.Generator) -> npt.NDArray[np.float32]:
+    """Area-weighted random points on a mesh: the decoders' prototype."""
+    a, b, c = (mesh.vertices[mesh.faces[:, k]] for k in range(3))
+    areas = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    faces = rng.choice(len(areas), size=count, p=areas / areas.sum())
+    u, v = rng.random((2, count))
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    points = a[faces] + (b[faces] - a[faces]) * u[:, None] + (c[faces] - a[faces]) * v[:, None]
+    return np.asarray(points, dtype=np.float32)

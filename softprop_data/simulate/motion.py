@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Operator", "SmoothSignal", "make_operators"]
+__all__ = ["Operator", "SmoothSignal", "frame_counts", "make_operators"]
 
 
 class SmoothSignal:
@@ -63,3 +63,9 @@ def make_operators(rng: np.random.Generator, count: int) -> list[Operator]:
             )
         )
     return operators
+
+
+def frame_counts(total: int, sessions: int) -> list[int]:
+    """Frames of each session: ``total`` shared out, the first sessions taking one more."""
+    base, extra = divmod(total, sessions)
+    return [base + (1 if index < extra else 0) for index in range(sessions)]

@@ -18,11 +18,13 @@ from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Any, Literal, TypedDict
 
+from softprop_data.simulate.programmes import Role
 from softprop_data.simulate.simulator import DEFAULT_IMAGE_SIZE, SimulationConfig, SimulationError
 
 __all__ = [
     "PRESETS",
     "PRESET_FIXES",
+    "V2_OPTIONS",
     "Preset",
     "Rendering",
     "SimulationUsageError",
@@ -31,7 +33,13 @@ __all__ = [
 ]
 
 BodyName = Literal["balloon", "toy", "finger"]
+# v2 frames per session: each v2 preset simulates in <= 10 minutes on 2 cores (benchmarks/bench_simulate.py)
+TOY_V2_FRAMES = 250
+BALLOON_V2_FRAMES = 230
+FINGER_V2_FRAMES = 250
 PRESET_FIXES = ("body", "frames", "sessions", "seed")
+V2_OPTIONS = ("fixed_cameras",)
+"""Options that only a v2 preset takes."""
 """What a preset fixes; only a smaller ``scale`` of it, and rendering options, may change."""
 
 
@@ -51,10 +59,20 @@ class Preset:
     test_sessions: tuple[str, ...]
     split_method: Literal["session"] = "session"
     paper_frames: int | None = None  # the paper's capture of the same body, for comparison
+    generation: Literal[1, 2] = 1  # 2: v2 bodies, motion programmes, cameras that ride their parts, truth
+    val_sessions: tuple[str, ...] = ()  # v2: the official split's val part
 
     @property
     def frames(self) -> int:
         return self.sessions * self.frames_per_session
+
+    @property
+    def roles(self) -> tuple[Role, ...]:
+        """Each session's part in the official split: train, val or test."""
+        return tuple(
+            "test" if session in self.test_sessions else "val" if session in self.val_sessions else "train"
+            for session in self.session_ids
+        )
 
     @property
     def session_ids(self) -> tuple[str, ...]:
@@ -82,10 +100,15 @@ class Preset:
             depth_size=self.depth_size,
             views=self.views,
         )
+        if self.generation == 2:
+            config = dataclasses.replace(config, generation=2, roles=self.roles)
         return dataclasses.replace(config, **overrides) if overrides else config
 
     def to_dict(self) -> dict[str, Any]:
-        return {**dataclasses.asdict(self), "frames": self.frames}
+        values = {**dataclasses.asdict(self), "frames": self.frames}
+        if self.generation == 1:  # a v1 preset reads as it always did
+            del values["generation"], values["val_sessions"]
+        return values
 
 
 def check_scale(scale: float) -> None:
@@ -112,8 +135,28 @@ def _v1(
     )
 
 
+def _v2(name: str, body: BodyName, *, frames_per_session: int, seed: int, occluders: str) -> Preset:
+    """A v2 preset: seven sessions, s01-s04 train, s05 val, s06-s07 test; truth always written."""
+    return Preset(
+        name=name,
+        body=body,
+        sessions=7,
+        frames_per_session=frames_per_session,
+        seed=seed,
+        image_size=(DEFAULT_IMAGE_SIZE, DEFAULT_IMAGE_SIZE),
+        depth_size=(320, 240),
+        views=1,
+        occluders=occluders,
+        test_sessions=("s06", "s07"),
+        generation=2,
+        val_sessions=("s05",),
+    )
+
+
 _HANDS = "1 to 3 hands with forearms per session (compliant deformation)"
 _FREE = "none (free deformation)"
+_CONTACTS = "1 to 3 contacts at once: palms with forearms, fingertips, a flat tool (compliant deformation)"
+_PROBE = "a probe pressing on the finger (free deformation)"
 
 PRESETS: dict[str, Preset] = {
     preset.name: preset
@@ -121,6 +164,9 @@ PRESETS: dict[str, Preset] = {
         _v1("toy-v1", "toy", frames_per_session=1750, seed=2, occluders=_FREE, paper_frames=7000),
         _v1("balloon-v1", "balloon", frames_per_session=800, seed=1, occluders=_HANDS, paper_frames=3200),
         _v1("finger-v1", "finger", frames_per_session=800, seed=3, occluders=_FREE),
+        _v2("toy-v2", "toy", frames_per_session=TOY_V2_FRAMES, seed=22, occluders=_FREE),
+        _v2("balloon-v2", "balloon", frames_per_session=BALLOON_V2_FRAMES, seed=21, occluders=_CONTACTS),
+        _v2("finger-v2", "finger", frames_per_session=FINGER_V2_FRAMES, seed=23, occluders=_PROBE),
     )
 }
 
@@ -155,12 +201,23 @@ def requested_config(
     seed: int,
     rendering: Rendering,
     given: Collection[str],
+    fixed_cameras: bool = False,
 ) -> SimulationConfig:
     """The configuration of what the user asked for; ``given`` names the options typed out (the rest are defaults).
 
     Without a preset, ``body`` with its own frames, sessions and seed. A preset fixes those four; its ``scale``
-    makes a smaller version, and the rendering options typed out override the preset's.
+    makes a smaller version, and the rendering options typed out override the preset's. The v2 options
+    (``fixed_cameras``) need a v2 preset.
     """
+    v2_options = [f"--{name.replace('_', '-')}" for name in V2_OPTIONS if name in given]
+    if v2_options and (preset is None or get_preset(preset).generation != 2):
+        v2 = [name for name in PRESETS if PRESETS[name].generation == 2]
+        if preset is None:
+            what, instead = "it needs a v2 preset", f"give --preset {' or '.join(v2)}"
+        else:
+            same_body = [name for name in v2 if PRESETS[name].body == get_preset(preset).body]
+            what, instead = f"preset {preset} is a v1 preset", f"use --preset {same_body[0]}, or leave it out"
+        raise SimulationUsageError(f"{', '.join(v2_options)} is a v2 option and {what}; {instead}")
     if preset is None:
         if body is None:
             raise SimulationUsageError("give --body balloon|toy|finger, or --preset NAME")
@@ -177,4 +234,7 @@ def requested_config(
         raise SimulationUsageError(
             f"--preset {preset} fixes {', '.join(fixed)}; leave {pronoun} out (--scale makes a smaller version)"
         )
-    return get_preset(preset).config(scale, **{key: value for key, value in rendering.items() if key in given})
+    overrides: dict[str, Any] = {key: value for key, value in rendering.items() if key in given}
+    if "fixed_cameras" in given:
+        overrides["fixed_cameras"] = fixed_cameras
+    return get_preset(preset).config(scale, **overrides)

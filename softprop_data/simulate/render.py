@@ -19,11 +19,13 @@ from softprop_data._open3d import open3d
 from softprop_data.records.dataset import PixelClass
 from softprop_data.simulate.bodies import TagSpec
 from softprop_data.simulate.geometry import transform_points
+from softprop_data.simulate.kinect import KinectModel, dot_rows, exact_hits, kinect_depth, projector_shadow
 from softprop_data.simulate.meshes import TriangleMesh
 
 __all__ = [
     "ExternalRender",
     "FrameScene",
+    "KinectModel",
     "KinectNoise",
     "camera_rays",
     "render_external",
@@ -173,18 +175,28 @@ def render_internal(
     cameras: list[tuple[FloatArray, tuple[int, int], FloatArray]],
     rng: np.random.Generator,
     light_range_mm: float,
+    exact: bool = False,
 ) -> list[npt.NDArray[np.uint8]]:
-    """What each internal camera (intrinsics, resolution, T_body_camera) sees of the painted inner surface."""
+    """What each internal camera (intrinsics, resolution, T_body_camera) sees of the painted inner surface.
+
+    ``exact`` (v2): distances, barycentrics and normals recomputed in float64 from the hit
+    triangles (:func:`~softprop_data.simulate.kinect.exact_hits`), the same on every CPU.
+    """
     rays = [camera_rays(intrinsics, width, height, pose) for intrinsics, (width, height), pose in cameras]
     origins = np.concatenate([ray[0] for ray in rays])
     directions = np.concatenate([ray[1] for ray in rays])
     ray_z = np.concatenate([ray[2] for ray in rays])
     hits = scene.cast_inside(origins, directions)
+    if exact:
+        hits = exact_hits(scene.meshes[:1], hits, origins, directions)
     hit = hits["geometry_ids"] == 0
     faces = scene.body.faces
     image = np.zeros((len(origins), 3))
     albedo = _interpolate(colors.astype(np.float64), faces, hits["primitive_ids"][hit], hits["primitive_uvs"][hit])
-    facing = np.abs(np.einsum("ij,ij->i", hits["primitive_normals"][hit], directions[hit]))
+    if exact:
+        facing = np.abs(dot_rows(hits["primitive_normals"][hit], directions[hit]))
+    else:
+        facing = np.abs(np.einsum("ij,ij->i", hits["primitive_normals"][hit], directions[hit]))
     distance = hits["t_hit"][hit]
     light = (0.35 + 0.65 * facing) / (1.0 + (distance / light_range_mm) ** 2) * ray_z[hit]
     image[hit] = albedo * light[:, None] * 1.6
@@ -325,12 +337,19 @@ def render_external(
     noise: KinectNoise,
     max_points: int,
     with_classes: bool = False,
+    kinect: KinectModel | None = None,
 ) -> ExternalRender:
     """One Kinect-like capture of the scene from the view T_world_view.
 
     ``with_classes`` also classifies every depth pixel (:func:`_pixel_classes`); it casts rays again
     but draws nothing from ``rng``, so the capture itself is the same with or without it.
+    ``kinect`` (v2): the sensor model of :class:`KinectModel` and exact hit geometry instead of
+    ``noise`` and Embree's distances (:func:`_render_external_v2`); None keeps v1 as it was.
     """
+    if kinect is not None:
+        return _render_external_v2(
+            scene, outer_color, intrinsics, resolution, world_view, rng, kinect, max_points, with_classes
+        )
     width, height = resolution
     body_view = np.linalg.inv(scene.world_body) @ world_view
     origins, directions, ray_z = camera_rays(intrinsics, width, height, body_view)
@@ -372,6 +391,72 @@ def render_external(
         keep = np.sort(rng.choice(len(points_body), size=max_points, replace=False))
         points_body, point_colors = points_body[keep], point_colors[keep]
 
+    pixel_class = None
+    if with_classes:
+        pixel_class = _pixel_classes(scene, geometry, origins, directions).reshape(height, width)
+    return ExternalRender(
+        depth=depth.reshape(height, width),
+        color=color_image.reshape(height, width, 3),
+        visibility=visible.reshape(height, width),
+        points_body=points_body,
+        point_colors=point_colors,
+        pixel_class=pixel_class,
+    )
+
+
+def _render_external_v2(
+    scene: FrameScene,
+    outer_color: tuple[int, int, int],
+    intrinsics: FloatArray,
+    resolution: tuple[int, int],
+    world_view: FloatArray,
+    rng: np.random.Generator,
+    model: KinectModel,
+    max_points: int,
+    with_classes: bool,
+) -> ExternalRender:
+    """The v2 capture: only Embree's hit triangles are used; every quantity is recomputed in float64
+    and rounded (depth to mm, colour to uint8) from there, so the same seed gives the same capture on
+    any CPU except where a ray passes exactly through a shared edge (docs/simulator.md)."""
+    width, height = resolution
+    body_view = np.linalg.inv(scene.world_body) @ world_view
+    origins, directions, ray_z = camera_rays(intrinsics, width, height, body_view)
+    hits = exact_hits(scene.meshes, scene.cast(origins, directions), origins, directions)
+    geometry = hits["geometry_ids"].astype(np.int64)
+    geometry[hits["geometry_ids"] == _MISS] = -1
+    hit = geometry >= 0
+    distance = np.where(hit, hits["t_hit"], 0.0)
+    facing = np.abs(dot_rows(hits["primitive_normals"], directions))
+
+    projector = transform_points(body_view, np.array([model.projector_offset_mm], dtype=np.float64))[0]
+    points = origins[hit] + directions[hit] * distance[hit, None]
+    shadowed = np.zeros(len(geometry), dtype=bool)
+    triangles = (hits["geometry_ids"][hit], hits["primitive_ids"][hit])
+    shadowed[hit] = projector_shadow(scene.cast, scene.meshes, points, triangles, projector, model.shadow_tolerance_mm)
+    depth, valid = kinect_depth(distance * ray_z, facing, hit, shadowed, resolution, rng, model)
+
+    pixel_angle = 1.0 / float(intrinsics[0, 0])
+    color = _shade(
+        scene, outer_color, geometry, facing, origins, directions, distance, hits["primitive_ids"], pixel_angle
+    )
+    color += rng.standard_normal((len(color), 1), dtype=np.float32) * np.float32(2.0)
+    color_image = np.clip(color, 0.0, 255.0, out=color).astype(np.uint8)
+
+    visible = ((geometry == 0) | (geometry == scene.tag_geometry)) & valid
+    columns, rows = _pixel_grid(width, height)
+    z = depth.astype(np.float64)[visible]
+    camera_points = np.column_stack(
+        [
+            (columns[visible] - intrinsics[0, 2]) / intrinsics[0, 0] * z,
+            (rows[visible] - intrinsics[1, 2]) / intrinsics[1, 1] * z,
+            z,
+        ]
+    )
+    points_body = transform_points(body_view, camera_points).astype(np.float32)
+    point_colors = color_image[visible]
+    if len(points_body) > max_points:
+        keep = np.sort(rng.choice(len(points_body), size=max_points, replace=False))
+        points_body, point_colors = points_body[keep], point_colors[keep]
     pixel_class = None
     if with_classes:
         pixel_class = _pixel_classes(scene, geometry, origins, directions).reshape(height, width)

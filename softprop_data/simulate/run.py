@@ -35,8 +35,10 @@ def simulate(
     carries, inside (format 1.1), the noiseless deformed body of every frame and each view's
     pixel classes (body / occluder / background). The other formats write the streams a real rig
     would have recorded, with a mapping file beside them and the exact stamps and capture times
-    in ``truth.h5`` (``truth`` does not apply to them).
+    in ``truth.h5`` (``truth`` does not apply to them). A generation-2 configuration (a v2 preset)
+    always writes its truth.
     """
+    truth = truth or config.generation == 2  # the v2 presets always carry their truth
     destination = Path(output)
     _refuse_existing(destination, fmt, overwrite)
     simulation = Simulation(config)

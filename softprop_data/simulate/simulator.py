@@ -18,7 +18,7 @@ import json
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
-from typing import Any, Literal, TypedDict
+from typing import Any, Literal, NamedTuple, TypedDict
 
 import numpy as np
 import numpy.typing as npt
@@ -47,11 +47,20 @@ from softprop_data.records.messages import (
     StreamSpec,
 )
 from softprop_data.simulate.bodies import BODIES, SoftBody, make_body
+from softprop_data.simulate.bodies_v2 import make_body_v2
 from softprop_data.simulate.geometry import intrinsics_from_fov
-from softprop_data.simulate.meshes import TriangleMesh
-from softprop_data.simulate.motion import Operator, SmoothSignal, make_operators
+from softprop_data.simulate.meshes import TriangleMesh, surface_samples
+from softprop_data.simulate.motion import Operator, SmoothSignal, frame_counts, make_operators
+from softprop_data.simulate.programmes import ROLES, Programme, Role, draw_programme
 from softprop_data.simulate.recording import RigDescription, SessionRecording, TagLayout
-from softprop_data.simulate.render import ExternalRender, FrameScene, KinectNoise, render_external, render_internal
+from softprop_data.simulate.render import (
+    ExternalRender,
+    FrameScene,
+    KinectModel,
+    KinectNoise,
+    render_external,
+    render_internal,
+)
 
 __all__ = [
     "DEFAULT_IMAGE_SIZE",
@@ -115,6 +124,9 @@ class SimulationConfig:
     internal_clock: ClockModel = field(default_factory=lambda: ClockModel(0, 300_000.0, 0.01))
     kinect_clock: ClockModel = field(default_factory=lambda: ClockModel(12_500_000, 1_000_000.0, 0.01))
     noise: KinectNoise = field(default_factory=KinectNoise)
+    generation: Literal[1, 2] = 1  # 2: the v2 bodies and motion programmes (softprop_data.simulate.programmes)
+    roles: tuple[Role, ...] = ()  # generation 2: each session's role (train, val, test); empty: all train
+    fixed_cameras: bool = False  # generation 2: internal cameras stay at their rest pose (an ablation)
 
     def check(self) -> None:
         """Raise ``SimulationError`` naming the bad option."""
@@ -137,30 +149,39 @@ class SimulationConfig:
             )
         if self.views not in (1, 2):
             raise SimulationError(f"views must be 1 or 2, not {self.views}")
+        if self.generation not in (1, 2):
+            raise SimulationError(f"generation must be 1 or 2, not {self.generation}")
+        if self.generation == 1 and (self.roles or self.fixed_cameras):
+            raise SimulationError("roles and fixed_cameras are generation-2 options; set generation=2 (a v2 preset)")
+        if self.roles and (len(self.roles) != self.sessions or not set(self.roles) <= set(ROLES)):
+            raise SimulationError(
+                f"roles {self.roles} must give one of {', '.join(ROLES)} for each of the {self.sessions} sessions"
+            )
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """Every option; the generation-2 ones only when set, so a v1 configuration hashes as it always did."""
+        values = dataclasses.asdict(self)
+        for name in _GENERATION_2_FIELDS:
+            if values[name] == _DEFAULTS[name]:
+                del values[name]
+        return values
 
     def sha256(self) -> str:
         """The simulator's source hash: a sha256 of the canonical configuration."""
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode("utf-8")).hexdigest()
 
 
-def _frame_counts(total: int, sessions: int) -> list[int]:
-    base, extra = divmod(total, sessions)
-    return [base + (1 if index < extra else 0) for index in range(sessions)]
+_GENERATION_2_FIELDS = ("generation", "roles", "fixed_cameras")
+_DEFAULTS = {
+    item.name: item.default for item in dataclasses.fields(SimulationConfig) if item.name in _GENERATION_2_FIELDS
+}
 
 
-def _surface_samples(mesh: TriangleMesh, count: int, rng: np.random.Generator) -> npt.NDArray[np.float32]:
-    """Area-weighted random points on a mesh: the decoders' prototype."""
-    a, b, c = (mesh.vertices[mesh.faces[:, k]] for k in range(3))
-    areas = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    faces = rng.choice(len(areas), size=count, p=areas / areas.sum())
-    u, v = rng.random((2, count))
-    flip = u + v > 1
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    points = a[faces] + (b[faces] - a[faces]) * u[:, None] + (c[faces] - a[faces]) * v[:, None]
-    return np.asarray(points, dtype=np.float32)
+class _Scene(NamedTuple):
+    """One instant: what the rays can hit, and (v2) where each internal camera is (None: its fixed pose)."""
+
+    frame: FrameScene
+    cameras: tuple[npt.NDArray[np.floating[Any]], ...] | None
 
 
 class Simulation:
@@ -169,9 +190,19 @@ class Simulation:
     def __init__(self, config: SimulationConfig) -> None:
         config.check()
         self.config = config
-        self.body: SoftBody = make_body(config.body, config.seed)
+        v2 = config.generation == 2
+        self.body: SoftBody = (make_body_v2 if v2 else make_body)(config.body, config.seed)
         self.operators: list[Operator] = make_operators(np.random.default_rng([config.seed, 1]), config.sessions)
-        self.frame_counts = _frame_counts(config.frames, config.sessions)
+        self.frame_counts = frame_counts(config.frames, config.sessions)
+        train: Role = "train"
+        roles = config.roles or (train,) * config.sessions
+        self.programmes: list[Programme] | None = None
+        self._kinect = KinectModel() if v2 else None  # v2: the more real Kinect, CPU-independent hits
+        if v2:
+            self.programmes = [
+                draw_programme(config.body, config.seed, index, roles[index], count / config.rate_hz)
+                for index, count in enumerate(self.frame_counts)
+            ]
         width, height = config.image_size
         self.cameras = tuple(
             InternalCamera(
@@ -195,7 +226,8 @@ class Simulation:
             )
             for index, pose in enumerate(self.body.view_poses(config.views))
         )
-        self.prototype = _surface_samples(
+        self._camera_index = {camera.name: index for index, camera in enumerate(self.cameras)}
+        self.prototype = surface_samples(
             self.body.rest, config.prototype_points, np.random.default_rng([config.seed, 2])
         )
         self.normalization = Normalization.enclosing(self.body.rest.vertices, margin=1.25)
@@ -216,8 +248,15 @@ class Simulation:
             operator=operator.name,
             date=datetime.fromtimestamp(start / 1e9, tz=timezone.utc).date().isoformat(),
             notes=f"simulated {self.body.name}, seed {self.config.seed}",
-            metadata={"simulator": {"body": self.body.name, "seed": self.config.seed, **operator.to_metadata()}},
+            metadata={"simulator": self._session_metadata(index)},
         )
+
+    def _session_metadata(self, index: int) -> dict[str, Any]:
+        metadata = {"body": self.body.name, "seed": self.config.seed, **self.operators[index].to_metadata()}
+        if self.programmes is None:
+            return metadata
+        del metadata["speed"], metadata["amplitude"], metadata["hands"]  # v1's sinusoid statistics
+        return {**metadata, "programme": self.programmes[index].to_metadata()}
 
     def session_start_ns(self, index: int) -> int:
         minutes = int(np.random.default_rng([self.config.seed, 3, index]).integers(0, 8 * 60))
@@ -274,17 +313,27 @@ class Simulation:
 
     # -- exact frames ---------------------------------------------------------------------
 
-    def _scene(self, index: int, time_s: float, signals: tuple[SmoothSignal, SmoothSignal]) -> FrameScene:
+    def _scene(self, index: int, time_s: float, signals: tuple[SmoothSignal, SmoothSignal]) -> _Scene:
+        if self.programmes is not None:
+            return self._scene_v2(self.programmes[index], time_s)
         state, world_body = self.state(index, time_s, signals)
         deformed = self.body.deform(state, self.operators[index])
         body = TriangleMesh(deformed.vertices, self.body.rest.faces)
-        return FrameScene(body, deformed.occluders, self._background, self.body.tags, world_body)
+        return _Scene(FrameScene(body, deformed.occluders, self._background, self.body.tags, world_body), None)
+
+    def _scene_v2(self, programme: Programme, time_s: float) -> _Scene:
+        state = programme.at(time_s)
+        deformed = self.body.pose(state, programme.params)  # type: ignore[attr-defined]
+        world_body = self.body.world_pose(state["held"]) if "held" in state else np.eye(4)
+        body = TriangleMesh(deformed.vertices, self.body.rest.faces)
+        scene = FrameScene(body, deformed.occluders, self._background, self.body.tags, world_body)
+        return _Scene(scene, None if self.config.fixed_cameras else deformed.cameras)
 
     def _render_view(
-        self, scene: FrameScene, view: ExternalView, rng: np.random.Generator, with_classes: bool
+        self, scene: _Scene, view: ExternalView, rng: np.random.Generator, with_classes: bool
     ) -> ExternalRender:
         return render_external(
-            scene,
+            scene.frame,
             self.body.outer_color,
             view.intrinsics,
             view.resolution,
@@ -293,13 +342,25 @@ class Simulation:
             self.config.noise,
             self.config.max_points,
             with_classes,
+            **({"kinect": self._kinect} if self._kinect is not None else {}),
         )
 
     def _render_internal(
-        self, scene: FrameScene, cameras: tuple[InternalCamera, ...], rng: np.random.Generator
+        self, scene: _Scene, cameras: tuple[InternalCamera, ...], rng: np.random.Generator
     ) -> list[npt.NDArray[np.uint8]]:
-        specs = [(camera.intrinsics, camera.resolution, camera.pose) for camera in cameras]
-        return render_internal(scene, self.body.inner_colors, specs, rng, light_range_mm=self.body.size_mm)
+        """Each camera from its pose this frame (v2: carried by its part) or its fixed pose (v1)."""
+        specs = [
+            (
+                camera.intrinsics,
+                camera.resolution,
+                camera.pose if scene.cameras is None else scene.cameras[self._camera_index[camera.name]],
+            )
+            for camera in cameras
+        ]
+        light = self.body.size_mm
+        if self._kinect is None:  # v1: exactly the call it always was
+            return render_internal(scene.frame, self.body.inner_colors, specs, rng, light_range_mm=light)
+        return render_internal(scene.frame, self.body.inner_colors, specs, rng, light_range_mm=light, exact=True)
 
     def frames(self, index: int, truth: bool = False) -> Iterator[Frame]:
         """Session ``index`` as exactly synchronised frames.
@@ -323,13 +384,13 @@ class Simulation:
                 cloud = ViewCloud(capture.points_body, colors=capture.point_colors, pixel_class=capture.pixel_class)
             else:
                 cloud = ViewCloud(capture.points_body, colors=capture.point_colors, visibility=capture.visibility)
-            pose = BodyPose(scene.world_body, "simulator") if self.body.moves_in_world else None
+            pose = BodyPose(scene.frame.world_body, "simulator") if self.body.moves_in_world else None
             yield Frame(
                 time_ns=start + round(time_s * 1e9),
                 images=images,
                 clouds={view.name: cloud},
                 pose=pose,
-                truth=np.asarray(scene.body.vertices, dtype=np.float32) if truth else None,
+                truth=np.asarray(scene.frame.body.vertices, dtype=np.float32) if truth else None,
             )
 
     # -- recordings -----------------------------------------------------------------------
@@ -408,7 +469,7 @@ class Simulation:
         schedule = self._schedule(index)
         first = min(self.session_start_ns(index), schedule[0][0]) - 1_000_000
         yield from self._calibration_messages(first)
-        scenes: dict[float, FrameScene] = {}
+        scenes: dict[float, _Scene] = {}
         for stamp, _, kind, sensor, true_s in schedule:
             if true_s not in scenes:
                 if len(scenes) > 4:

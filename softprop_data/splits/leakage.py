@@ -1,7 +1,9 @@
-"""The leakage report: how close test frames are to training frames, in time and in the KNN thumbnail space."""
+"""The leakage report: how close test frames are to training frames, in time, in the KNN thumbnail space and,
+where asked (``shape``), in shape space (``shape.py``: truth surfaces, or ground-truth clouds)."""
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 
 import numpy as np
@@ -11,6 +13,7 @@ from softprop_data.features import thumbnail_features
 from softprop_data.format.reader import SoftPropDataset
 from softprop_data.splits.manifest import LeakageReport
 from softprop_data.splits.methods import Frames
+from softprop_data.splits.shape import shape_leakage
 
 __all__ = ["leakage_report"]
 
@@ -56,8 +59,14 @@ def _gaps_to_train(
 
 
 def leakage_report(
-    dataset: SoftPropDataset, frames: Frames, labels: list[str], progress: Callable[[int], None] | None = None
+    dataset: SoftPropDataset,
+    frames: Frames,
+    labels: list[str],
+    progress: Callable[[int], None] | None = None,
+    *,
+    shape: bool = True,
 ) -> LeakageReport:
+    """The report; ``shape=False`` leaves out the shape-space figure (a 1.0 report, as v1 presets publish)."""
     train = np.array([label == "train" for label in labels])
     test = np.array([label == "test" for label in labels])
     sessions = np.asarray(frames.sessions)
@@ -74,11 +83,26 @@ def leakage_report(
         nearest = _nearest_distances(thumbnails[test], thumbnails[train])
         fraction = float(np.mean(nearest < typical))
     median = float(np.median(gaps)) if gaps else None
-    level = "high" if fraction > 0.25 else "moderate" if fraction > 0.05 else "low"
+    measured = shape_leakage(dataset, frames, train, test) if shape else None
+    worst = fraction if measured is None else max(fraction, measured.fraction)
+    level = "high" if worst > 0.25 else "moderate" if worst > 0.05 else "low"
     gap_text = (
         f"median {median:.0f} ms from training frames of the same session"
         if median is not None
         else "no training frame shares a session"
     )
-    verdict = f"{level} leakage: {fraction:.0%} of test frames have a near-duplicate in training; {gap_text}"
-    return LeakageReport(median, min(gaps) if gaps else None, lonely, typical, fraction, verdict)
+    report = LeakageReport(median, min(gaps) if gaps else None, lonely, typical, fraction, "")
+    if measured is None:
+        verdict = f"{level} leakage: {fraction:.0%} of test frames have a near-duplicate in training; {gap_text}"
+        return dataclasses.replace(report, verdict=verdict)
+    verdict = (
+        f"{level} leakage: {fraction:.0%} of test frames have a near-duplicate in training in image space, "
+        f"{measured.fraction:.0%} in shape space ({measured.distance} < {measured.threshold_mm:.2f} mm); {gap_text}"
+    )
+    return dataclasses.replace(
+        report,
+        verdict=verdict,
+        shape_near_duplicate_fraction=measured.fraction,
+        shape_threshold_mm=measured.threshold_mm,
+        shape_distance=measured.distance,
+    )

@@ -11,7 +11,14 @@ from softprop_data._atomic import check_output_folder, refuse_existing, refuse_s
 from softprop_data.format.reader import open_dataset
 from softprop_data.splits.errors import SplitError
 from softprop_data.splits.leakage import leakage_report
-from softprop_data.splits.manifest import PART_ORDER, SplitManifest, SplitPart, write_manifest
+from softprop_data.splits.manifest import (
+    PART_ORDER,
+    SPLIT_VERSION,
+    SPLIT_VERSION_SHAPE,
+    SplitManifest,
+    SplitPart,
+    write_manifest,
+)
 from softprop_data.splits.methods import METHODS, Method, SplitOptions, assign, read_frames
 
 __all__ = ["WrittenSplit", "make_split", "split_with", "write_split"]
@@ -36,6 +43,7 @@ def make_split(
     ratio: Sequence[float] = (5.0, 1.0),
     val_ratio: float = 0.0,
     test_sessions: Sequence[str] = (),
+    val_sessions: Sequence[str] = (),
     fold: int = 0,
     folds: int = 5,
     by: str = "deformation",
@@ -43,9 +51,13 @@ def make_split(
     gap_ms: float = 0.0,
     name: str | None = None,
     leakage: bool = True,
+    shape: bool = True,
     progress: Progress | None = None,
 ) -> SplitManifest:
-    """Split the dataset at ``dataset_path``; the manifest is returned, ``write_manifest`` saves it."""
+    """Split the dataset at ``dataset_path``; the manifest is returned, ``write_manifest`` saves it.
+
+    ``leakage=False`` leaves the report out; ``shape=False`` only its shape-space figure (manifest 1.0).
+    """
     options = SplitOptions(
         ratio=tuple(float(value) for value in ratio),
         val_ratio=float(val_ratio),
@@ -55,8 +67,11 @@ def make_split(
         by=by,
         block_s=float(block_s),
         gap_ms=float(gap_ms),
+        val_sessions=tuple(val_sessions),
     )
-    return split_with(dataset_path, method, options, seed=seed, name=name, leakage=leakage, progress=progress)
+    return split_with(
+        dataset_path, method, options, seed=seed, name=name, leakage=leakage, shape=shape, progress=progress
+    )
 
 
 def write_split(
@@ -87,6 +102,7 @@ def split_with(
     seed: int = 0,
     name: str | None = None,
     leakage: bool = True,
+    shape: bool = True,
     progress: Progress | None = None,
 ) -> SplitManifest:
     """``make_split`` with the method's options as one record."""
@@ -102,9 +118,9 @@ def split_with(
                     f"{dataset.path}: the {method} split leaves the {required} part empty "
                     f"({len(dataset.sessions)} sessions, {len(labels)} frames); change the ratio, sessions or fold"
                 )
-        if options.val_ratio > 0 and "val" not in labels:
+        if (options.val_ratio > 0 or (method == "session" and options.val_sessions)) and "val" not in labels:
             raise SplitError(f"{dataset.path}: val ratio {options.val_ratio} leaves the val part empty; raise it")
-        report = leakage_report(dataset, frames, labels, progress) if leakage else None
+        report = leakage_report(dataset, frames, labels, progress, shape=shape) if leakage else None
         parts = []
         for part_name in PART_ORDER:
             indices = [i for i, label in enumerate(labels) if label == part_name]
@@ -122,4 +138,5 @@ def split_with(
             parts=tuple(parts),
             leakage=report,
             counts={part.name: len(part.frame_uids) for part in parts},
+            version=SPLIT_VERSION_SHAPE if report is not None and report.has_shape else SPLIT_VERSION,
         )

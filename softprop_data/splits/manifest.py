@@ -1,8 +1,10 @@
-"""The split manifest (``schemas/split-1.0.json``): its records, reading and writing, and the checks against data.
+"""The split manifest (``schemas/split-1.1.json``): its records, reading and writing, and the checks against data.
 
 The manifest records the method and parameters, the dataset fingerprint, each part's sorted frame
 uids and sessions, counts and the leakage report. Its own sha256 (of the file's bytes) is what
-submissions and results cite.
+submissions and results cite. A manifest is version 1.1.0 only when its leakage report carries the
+shape-space figure (``shape_near_duplicate_fraction``, ``shape_threshold_mm``, ``shape_distance``);
+without it the document is exactly a 1.0.0 manifest, byte for byte (``split --preset X-v1``).
 """
 
 from __future__ import annotations
@@ -22,8 +24,10 @@ from softprop_data.textio import dumps_strict, parse_json_text, read_text
 
 __all__ = [
     "PART_ORDER",
+    "SHAPE_FIELDS",
     "SPLIT_FORMAT",
     "SPLIT_VERSION",
+    "SPLIT_VERSION_SHAPE",
     "LeakageReport",
     "SplitManifest",
     "SplitPart",
@@ -36,6 +40,8 @@ __all__ = [
 
 SPLIT_FORMAT = "softprop-split"
 SPLIT_VERSION = "1.0.0"
+SPLIT_VERSION_SHAPE = "1.1.0"  # a leakage report with the shape-space figure
+SHAPE_FIELDS = ("shape_near_duplicate_fraction", "shape_threshold_mm", "shape_distance")
 PART_ORDER = ("train", "val", "test", "dropped")
 
 
@@ -56,6 +62,24 @@ class LeakageReport:
     consecutive_distance: float  # median thumbnail distance between consecutive frames of a session
     near_duplicate_fraction: float  # test frames whose nearest training thumbnail is closer than that
     verdict: str
+    # Shape space (manifest 1.1, optional): test frames whose nearest training frame's surface is closer than
+    # shape_threshold_mm, the median distance between consecutive frames of a session, by shape_distance
+    # ("truth_rms": RMS vertex distance of the truth surfaces; "cloud_chamfer": Chamfer of the ground-truth clouds).
+    shape_near_duplicate_fraction: float | None = None
+    shape_threshold_mm: float | None = None
+    shape_distance: str | None = None
+
+    @property
+    def has_shape(self) -> bool:
+        return self.shape_near_duplicate_fraction is not None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The report as the manifest stores it: the shape fields only where measured (else a 1.0 report)."""
+        document = asdict(self)
+        if not self.has_shape:
+            for name in SHAPE_FIELDS:
+                del document[name]
+        return document
 
 
 @dataclass(frozen=True)
@@ -82,6 +106,7 @@ class SplitManifest:
         document = asdict(self)
         document["counts"] = {part.name: len(part.frame_uids) for part in self.parts}
         document["parts"] = {part.pop("name"): part for part in document["parts"]}
+        document["leakage"] = None if self.leakage is None else self.leakage.to_dict()
         return document
 
     @classmethod

@@ -17,7 +17,7 @@ from softprop_data.records.dataset import NAME_PATTERN
 from softprop_data.splits.errors import SplitError
 from softprop_data.splits.methods import METHODS
 
-__all__ = ["FRAME_UID_PATTERN", "MANIFEST_LIMIT_BYTES", "MAX_FOLDS", "MAX_SEED", "check_document"]
+__all__ = ["FRAME_UID_PATTERN", "MANIFEST_LIMIT_BYTES", "MAX_FOLDS", "MAX_SEED", "SHAPE_DISTANCES", "check_document"]
 
 MANIFEST_LIMIT_BYTES = 256 * 1024 * 1024
 """256 MiB: about eight million frame uids; a manifest larger than that is refused before it is read."""
@@ -34,6 +34,8 @@ _LEAKAGE_FIELDS = {
     "near_duplicate_fraction",
     "verdict",
 }
+_SHAPE_FIELDS = {"shape_near_duplicate_fraction", "shape_threshold_mm", "shape_distance"}  # manifest 1.1
+SHAPE_DISTANCES = ("truth_rms", "cloud_chamfer")
 
 
 def _shown(value: Any) -> str:
@@ -89,8 +91,9 @@ def _check_parameters(parameters: Any, where: str) -> None:
             raise _refuse(where, field("ratio"), f"is {_shown(ratio)}, not two positive numbers [train, test]")
     if "val_ratio" in parameters:
         _number(parameters["val_ratio"], where, field("val_ratio"), lambda x: 0 <= x < 1, "a number in [0, 1)")
-    if "test_sessions" in parameters:
-        _names(parameters["test_sessions"], where, field("test_sessions"), NAME_PATTERN)
+    for sessions in ("test_sessions", "val_sessions"):
+        if sessions in parameters:
+            _names(parameters[sessions], where, field(sessions), NAME_PATTERN)
     if "fold" in parameters:
         _integer(parameters["fold"], where, field("fold"), 0, MAX_FOLDS)
     if "folds" in parameters:
@@ -125,8 +128,13 @@ def _check_counts(counts: Any, where: str) -> None:
 def _check_leakage(leakage: Any, where: str) -> None:
     if leakage is None:
         return
-    if not isinstance(leakage, dict) or set(leakage) != _LEAKAGE_FIELDS:
-        raise _refuse(where, "leakage", f"is not null or an object of exactly {sorted(_LEAKAGE_FIELDS)}")
+    if not isinstance(leakage, dict) or set(leakage) not in (_LEAKAGE_FIELDS, _LEAKAGE_FIELDS | _SHAPE_FIELDS):
+        raise _refuse(
+            where,
+            "leakage",
+            f"is not null or an object of exactly {sorted(_LEAKAGE_FIELDS)} "
+            f"(and, version 1.1, {sorted(_SHAPE_FIELDS)})",
+        )
     for name in ("gap_to_train_ms_median", "gap_to_train_ms_min"):
         if leakage[name] is not None:
             _number(leakage[name], where, f"leakage.{name}", lambda x: x >= 0, "null or a number of ms >= 0")
@@ -136,6 +144,22 @@ def _check_leakage(leakage: Any, where: str) -> None:
     fraction = leakage["near_duplicate_fraction"]
     _number(fraction, where, "leakage.near_duplicate_fraction", lambda x: 0 <= x <= 1, "a number in [0, 1]")
     _text(leakage["verdict"], where, "leakage.verdict")
+    if "shape_distance" in leakage:
+        _check_shape(leakage, where)
+
+
+def _check_shape(leakage: dict[str, Any], where: str) -> None:
+    """The shape-space figure of manifest 1.1: a fraction, a threshold in mm and which distance gave them."""
+    fraction = leakage["shape_near_duplicate_fraction"]
+    _number(fraction, where, "leakage.shape_near_duplicate_fraction", lambda x: 0 <= x <= 1, "a number in [0, 1]")
+    threshold = leakage["shape_threshold_mm"]
+    _number(threshold, where, "leakage.shape_threshold_mm", lambda x: x >= 0, "a number of mm >= 0")
+    if leakage["shape_distance"] not in SHAPE_DISTANCES:
+        raise _refuse(
+            where,
+            "leakage.shape_distance",
+            f"is {_shown(leakage['shape_distance'])}, not one of {', '.join(SHAPE_DISTANCES)}",
+        )
 
 
 def check_document(document: dict[str, Any], where: str) -> None:

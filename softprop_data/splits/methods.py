@@ -43,6 +43,7 @@ class SplitOptions:
     by: str = "deformation"  # stratified: the session attribute
     block_s: float = 5.0  # temporal/kfold: block length
     gap_ms: float = 0.0  # temporal/kfold: frames this close to another part are dropped
+    val_sessions: tuple[str, ...] = ()  # session: these sessions are the val part (recorded only when given)
 
     def parameters(self, method: str) -> dict[str, Any]:
         """The options ``method`` reads, as the manifest records them (lists for sequences)."""
@@ -56,7 +57,10 @@ class SplitOptions:
             "block_s": float(self.block_s),
             "gap_ms": float(self.gap_ms),
         }
-        return {key: value for key, value in document.items() if key in _USED[method]}
+        chosen = {key: value for key, value in document.items() if key in _USED[method]}
+        if method == "session" and self.val_sessions:  # left out when empty: a 1.0 manifest stays byte for byte
+            chosen["val_sessions"] = list(self.val_sessions)
+        return chosen
 
 
 @dataclass(frozen=True)
@@ -183,15 +187,23 @@ def _session_attribute(dataset: SoftPropDataset, attribute: str) -> dict[str, st
 
 def _session(dataset: SoftPropDataset, frames: Frames, salt: str, options: SplitOptions) -> list[str]:
     names = list(dataset.sessions)
+    unknown = sorted(set(options.test_sessions + options.val_sessions) - set(names))
+    if unknown:
+        raise SplitError(f"{dataset.path}: no sessions {unknown}; the dataset has {names}")
+    both = sorted(set(options.test_sessions) & set(options.val_sessions))
+    if both:
+        raise SplitError(f"{dataset.path}: session {both[0]} is named for both test and val; name it for one")
     if options.test_sessions:
-        unknown = sorted(set(options.test_sessions) - set(names))
-        if unknown:
-            raise SplitError(f"{dataset.path}: no sessions {unknown}; the dataset has {names}")
         test_sessions = set(options.test_sessions)
     else:
         fold = _folds(names, salt, len(names))
         test_sessions = {name for name, number in fold.items() if number == options.fold % len(names)}
-    return ["test" if session in test_sessions else "train" for session in frames.sessions]
+        test_sessions -= set(options.val_sessions)
+    val_sessions = set(options.val_sessions)
+    return [
+        "test" if session in test_sessions else "val" if session in val_sessions else "train"
+        for session in frames.sessions
+    ]
 
 
 def _kfold(dataset: SoftPropDataset, frames: Frames, salt: str, options: SplitOptions) -> list[str]:

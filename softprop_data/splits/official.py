@@ -1,4 +1,10 @@
-"""The official split of a preset's dataset (``split --preset``): by session, the preset's test sessions."""
+"""The official split of a preset's dataset (``split --preset``): by session, the preset's test sessions.
+
+A v1 preset's split (four sessions, the last one the test part) is written exactly as before, a 1.0
+manifest whose leakage report has no shape-space figure, so the published ``split_sha256`` still
+match. A v2 preset (``generation`` 2) also names its ``val_sessions``: the split has train, val and
+test parts, and its leakage report adds the shape-space figure (manifest 1.1).
+"""
 
 from __future__ import annotations
 
@@ -16,7 +22,7 @@ from softprop_data.splits.manifest import write_manifest
 if TYPE_CHECKING:
     from softprop_data.simulate.presets import Preset
 
-__all__ = ["OfficialSplit", "official_split"]
+__all__ = ["OfficialSplit", "official_split", "preset_generation", "preset_val_sessions"]
 
 
 @dataclass(frozen=True)
@@ -24,6 +30,19 @@ class OfficialSplit(WrittenSplit):
     """What ``official_split`` wrote, and whether the data is the full-size preset (the published fingerprint)."""
 
     full_size: bool
+
+
+def preset_generation(preset: Preset) -> int:
+    """1 for a v1 preset, 2 for a v2 one: the preset's ``generation`` (or its configuration's), else 1."""
+    found: object = getattr(preset, "generation", None)
+    if found is None:
+        found = getattr(preset.config(), "generation", 1)
+    return int(found) if isinstance(found, int) else 1
+
+
+def preset_val_sessions(preset: Preset) -> tuple[str, ...]:
+    """The sessions of the preset's val part (none for a v1 preset)."""
+    return tuple(getattr(preset, "val_sessions", ()))
 
 
 def official_split(
@@ -49,19 +68,23 @@ def official_split(
                 f"{dataset_path}: body {dataset.body.name!r} is not preset {chosen.name}'s {chosen.body!r}; "
                 f"simulate it with softprop-data simulate --preset {chosen.name}"
             )
-        missing = [session for session in chosen.test_sessions if session not in dataset.sessions]
-        if missing:
-            raise SplitError(
-                f"{dataset_path}: has no session {', '.join(missing)}, the test part of preset {chosen.name}; "
-                f"its sessions are {', '.join(dataset.sessions)}"
-            )
+        val_sessions = preset_val_sessions(chosen)
+        for part, named in (("test", chosen.test_sessions), ("val", val_sessions)):
+            missing = [session for session in named if session not in dataset.sessions]
+            if missing:
+                raise SplitError(
+                    f"{dataset_path}: has no session {', '.join(missing)}, the {part} part of preset {chosen.name}; "
+                    f"its sessions are {', '.join(dataset.sessions)}"
+                )
         full_size = str(dataset.attrs.get("source_sha256", "")) == chosen.config().sha256()
     manifest = make_split(
         dataset_path,
         chosen.split_method,
         seed=chosen.seed,
         test_sessions=chosen.test_sessions,
+        val_sessions=val_sessions,
         name=f"{chosen.name}-official",
+        shape=preset_generation(chosen) >= 2,  # v1: the 1.0 manifest, byte for byte
         progress=progress,
     )
     return OfficialSplit(destination, write_manifest(manifest, destination), manifest, full_size)

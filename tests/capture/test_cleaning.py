@@ -42,7 +42,7 @@ def captures(body: str, session: int) -> list[tuple[ExternalRender, np.ndarray]]
     for frame in FRAMES:
         scene = sim._scene(session, frame / 30.0, signals)
         render = sim._render_view(scene, sim.views[0], rng, True)
-        result.append((render, np.linalg.inv(scene.world_body) @ sim.views[0].extrinsics))
+        result.append((render, np.linalg.inv(scene.frame.world_body) @ sim.views[0].extrinsics))
     return result
 
 

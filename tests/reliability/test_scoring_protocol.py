@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from softprop_data.format import open_dataset
+from softprop_data.metrics import sample_surface
 from softprop_data.scoring import FloorError, ResultsError, SubmissionInfo, SubmissionWriter, score_floor
 from softprop_data.scoring.results import ScoreResults
 from softprop_data.scoring.score import score_submission
@@ -126,3 +127,27 @@ def test_a_mask_of_the_wrong_shape_is_one_line(scene, tmp_path: Path) -> None:
     args = ["score", dataset, "--split", scene["dataset-split"], "--submission", sub, "-o", out]
     refused(args, exit_code=1, names=[str(dataset)], inputs=[dataset, sub])
     assert not out.exists()
+
+
+def test_the_true_whole_body_scores_near_the_floor_on_a_turning_toy_and_pays_for_its_hidden_side_plainly(
+    tmp_path: Path,
+) -> None:
+    config = SimulationConfig("toy", frames=6, sessions=2, seed=5, image_size=(16, 16), depth_size=(160, 120))
+    dataset = Path(simulate(config, tmp_path / "toy.h5", truth=True))
+    split = tmp_path / "split.json"
+    write_manifest(make_split(dataset, "session", leakage=False), split)
+    manifest = json.loads(split.read_text())
+    sha = __import__("hashlib").sha256(split.read_bytes()).hexdigest()
+    with open_dataset(dataset) as data:
+        info = SubmissionInfo("truth-surface", data.fingerprint, sha)
+        faces = np.asarray(data.body.rest_faces)
+        turns = {round(float(np.degrees(np.arccos(data.pose(i).matrix[0, 0]))), 0) for i in range(len(data))}
+        with SubmissionWriter(tmp_path / "all.h5", info, ["all"]) as writer:
+            for uid in manifest["parts"]["test"]["frame_uids"]:
+                truth = data.truth(data.index_of(uid))
+                writer.add(uid, {"all": sample_surface(truth, faces, 20_000, 1).astype(np.float32)})
+    assert len(turns) > 2  # the toy is held in several world poses
+    results = score_submission(dataset, split, tmp_path / "all.h5", tmp_path / "out").results
+    visible, plain = results["visible_hausdorff_mm"]["mean"], results["hausdorff_mm"]["mean"]
+    floor = results["floor"]["metrics"]["visible_hausdorff_mm"]["mean"]
+    assert visible < 1.25 * floor + 2.0 and plain > 2.0 * visible

@@ -1,0 +1,285 @@
+"""The v2 Kinect: flying pixels, the projector's IR shadow, correlated noise, disparity quantisation.
+
+Also the CPU-independent part of v2 rendering: Embree (through open3d) only says *which* triangle a
+ray hits; the distance, the barycentric coordinates and the normal are recomputed here in float64
+with plain element-wise operations (Moller-Trumbore), whose results are IEEE-rounded the same way
+on every CPU. Embree's own ``t_hit``/``primitive_uvs`` differ by a few ulp between CPUs (it picks
+SIMD kernels at run time), which flipped pixels of v1 renders from one machine to the next.
+
+Nothing here draws in a data-dependent way: every random array has the image's size, so the
+streams stay aligned whatever the scene holds. See docs/simulator.md ("The v2 Kinect").
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from softprop_data.simulate.meshes import TriangleMesh
+
+__all__ = ["KinectModel", "dot_rows", "exact_hits", "kinect_depth", "projector_shadow", "vertex_normals"]
+
+FloatArray = npt.NDArray[np.floating[Any]]
+_MISS = 4294967295  # RaycastingScene.INVALID_ID
+
+
+@dataclass(frozen=True)
+class KinectModel:
+    """A structured-light Kinect (v1 hardware) for the v2 presets; lengths in mm.
+
+    - axial noise sigma(z, theta) = axial_base + axial_quadratic * (z - axial_offset)^2
+      + angle_sigma / sqrt(z / 1000) * theta^2 / (pi/2 - theta)^2 (Nguyen, Izadi & Lovell 2012),
+      of which ``correlated_share`` of the variance is a spatially correlated field (a binomial,
+      i.e. near-Gaussian, filter of ``correlation_order`` + 1 taps per axis: correlation
+      length sqrt(order / 4) pixels) and the rest white;
+    - depth quantised in disparity: z = K / round(K / z) with K = ``disparity_constant``
+      (f * b in 1/8 pixel steps at 640x480, as in Handa et al. 2014's noise model);
+    - the projector ``projector_offset_mm`` from the depth camera (camera frame, x right):
+      points it cannot light return nothing;
+    - flying pixels: a pixel whose 4-neighbour depth jumps by more than ``flying_jump`` * z
+      (and ``flying_min_jump_mm``) returns, with probability ``flying_share``, a depth drawn
+      uniformly between its own surface and the neighbour's.
+    """
+
+    projector_offset_mm: tuple[float, float, float] = (75.0, 0.0, 0.0)
+    disparity_constant: float = 351_300.0
+    axial_base_mm: float = 1.2
+    axial_quadratic: float = 1.9e-6
+    axial_offset_mm: float = 400.0
+    angle_sigma_mm: float = 0.1
+    correlated_share: float = 0.75
+    correlation_order: int = 8
+    flying_jump: float = 0.04
+    flying_min_jump_mm: float = 20.0
+    flying_share: float = 0.7
+    shadow_tolerance_mm: float = 2.0
+    grazing_cos: float = 0.17  # surfaces seen at more than ~80 degrees return nothing
+    dropout: float = 0.003
+    max_range_mm: float = 4000.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {key: list(value) if isinstance(value, tuple) else value for key, value in asdict(self).items()}
+
+
+def dot_rows(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise dot products of (N, 3) arrays in a fixed order of plain operations (no BLAS, no SIMD sums)."""
+    return np.asarray(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2])
+
+
+Vector = tuple[FloatArray, FloatArray, FloatArray]  # x, y, z components, each (n,) and contiguous
+
+
+def _components(rows: FloatArray) -> Vector:
+    return np.ascontiguousarray(rows[:, 0]), np.ascontiguousarray(rows[:, 1]), np.ascontiguousarray(rows[:, 2])
+
+
+def _gather(columns: Vector, index: npt.NDArray[Any]) -> Vector:
+    return columns[0][index], columns[1][index], columns[2][index]
+
+
+def _cross(a: Vector, b: Vector) -> Vector:
+    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+
+
+def _dot(a: Vector, b: Vector) -> FloatArray:
+    return np.asarray(a[0] * b[0] + a[1] * b[1] + a[2] * b[2])
+
+
+def _minus(a: Vector, b: Vector) -> Vector:
+    return a[0] - b[0], a[1] - b[1], a[2] - b[2]
+
+
+def vertex_normals(mesh: TriangleMesh) -> FloatArray:
+    """Unit vertex normals (area-weighted face normals, summed in a fixed order): plain operations, the
+    same bits on every CPU. Orientation follows the faces' winding."""
+    columns = _components(np.asarray(mesh.vertices, dtype=np.float64))
+    v0, v1, v2 = (_gather(columns, mesh.faces[:, k]) for k in range(3))
+    face = _cross(_minus(v1, v0), _minus(v2, v0))
+    count = len(mesh.vertices)
+    total = np.zeros((count, 3))
+    for k in range(3):  # bincount adds in index order: a fixed order of sums
+        for axis in range(3):
+            total[:, axis] += np.bincount(mesh.faces[:, k], weights=face[axis], minlength=count)
+    length = np.sqrt(dot_rows(total, total))
+    return np.asarray(total / np.where(length > 0.0, length, 1.0)[:, None])
+
+
+def exact_hits(
+    meshes: list[TriangleMesh],
+    hits: dict[str, npt.NDArray[Any]],
+    origins: FloatArray,
+    directions: FloatArray,
+    surface: bool = True,
+) -> dict[str, npt.NDArray[Any]]:
+    """``hits`` (a cast's result) with ``t_hit``, ``primitive_uvs`` and ``primitive_normals`` recomputed.
+
+    Only ``geometry_ids`` and ``primitive_ids`` are read: the hit triangle of each ray, in float64
+    (Moller-Trumbore against ``origins`` + t ``directions``, float64). Normals are the smooth
+    (barycentric) interpolation of :func:`vertex_normals`, not face normals: continuous across
+    edges, so a ray through a shared edge shades the same whichever triangle Embree picks (pixel
+    centres of a camera on a symmetry axis of a surface of revolution hit edges often). The sign
+    does not matter: renders use |cosine|. ``surface=False`` skips uvs and normals (left 0). A ray
+    whose triangle turns out parallel to it (never, in practice) is reported as a miss.
+    """
+    geometry = hits["geometry_ids"]
+    primitive = hits["primitive_ids"].astype(np.int64)
+    count = len(geometry)
+    t = np.zeros(count)
+    uv = np.zeros((count, 2))
+    normal = np.zeros((count, 3))
+    geometry_out = geometry.copy()
+    origins = np.asarray(origins, dtype=np.float64)
+    directions = np.asarray(directions, dtype=np.float64)
+    for index, mesh in enumerate(meshes):
+        rays = np.flatnonzero(geometry == index)
+        if len(rays) == 0:
+            continue
+        corners = mesh.faces[primitive[rays]]
+        columns = _components(np.asarray(mesh.vertices, dtype=np.float64))
+        v0, v1, v2 = (_gather(columns, corners[:, k]) for k in range(3))
+        e1, e2 = _minus(v1, v0), _minus(v2, v0)
+        d = _components(directions[rays])
+        p = _cross(d, e2)
+        det = _dot(e1, p)
+        parallel = det == 0.0
+        inverse = 1.0 / np.where(parallel, 1.0, det)
+        s = _minus(_components(origins[rays]), v0)
+        q = _cross(s, e1)
+        t[rays] = _dot(e2, q) * inverse
+        if surface:
+            uv[rays, 0] = _dot(s, p) * inverse
+            uv[rays, 1] = _dot(d, q) * inverse
+            u, v = uv[rays, 0], uv[rays, 1]
+            w = 1.0 - u - v
+            smooth = _components(vertex_normals(mesh))
+            n0, n1, n2 = (_gather(smooth, corners[:, k]) for k in range(3))
+            n = (
+                w * n0[0] + u * n1[0] + v * n2[0],
+                w * n0[1] + u * n1[1] + v * n2[1],
+                w * n0[2] + u * n1[2] + v * n2[2],
+            )
+            length = np.sqrt(_dot(n, n))
+            length = np.where(length > 0.0, length, 1.0)
+            normal[rays] = np.column_stack([n[0] / length, n[1] / length, n[2] / length])
+        geometry_out[rays[parallel]] = _MISS
+        t[rays[parallel]] = 0.0
+    return {
+        "t_hit": t,
+        "geometry_ids": geometry_out,
+        "primitive_ids": hits["primitive_ids"],
+        "primitive_uvs": uv,
+        "primitive_normals": normal,
+    }
+
+
+def projector_shadow(
+    cast: Callable[[FloatArray, FloatArray], dict[str, npt.NDArray[Any]]],
+    meshes: list[TriangleMesh],
+    points: FloatArray,
+    triangles: tuple[npt.NDArray[Any], npt.NDArray[Any]],
+    projector: FloatArray,
+    tolerance_mm: float,
+) -> npt.NDArray[np.bool_]:
+    """Which ``points`` (hit points, (N, 3), the scene's frame) the projector at ``projector`` cannot light.
+
+    A ray from the projector towards each point; the point is in shadow when the ray first hits
+    something (distance recomputed exactly) more than ``tolerance_mm`` (+ 0.2%) before it. A ray
+    whose first hit is the point's own triangle (``triangles``: geometry and primitive ids) is lit.
+    """
+    if len(points) == 0:
+        return np.zeros(0, dtype=bool)
+    offsets = points - projector
+    lengths = np.sqrt(dot_rows(offsets, offsets))
+    directions = offsets / np.where(lengths > 0.0, lengths, 1.0)[:, None]
+    origins = np.broadcast_to(np.asarray(projector, dtype=np.float64), points.shape)
+    hits = cast(origins, directions)
+    other = np.flatnonzero((hits["geometry_ids"] != triangles[0]) | (hits["primitive_ids"] != triangles[1]))
+    other = other[hits["geometry_ids"][other] != _MISS]
+    subset = {key: hits[key][other] for key in ("geometry_ids", "primitive_ids")}
+    t = exact_hits(meshes, subset, origins[other], directions[other], surface=False)["t_hit"]
+    shadowed = np.zeros(len(points), dtype=bool)
+    shadowed[other] = t < lengths[other] - (tolerance_mm + 0.002 * lengths[other])
+    return shadowed
+
+
+def _binomial_filter(field: FloatArray, order: int) -> FloatArray:
+    """A separable binomial filter (a near-Gaussian of variance order / 4 px^2), normalised so that
+    white unit noise stays unit variance. Exact integer weights and a fixed order of sums: the
+    same bits on every CPU."""
+    if order <= 0:
+        return field
+    weights = [float(math.comb(order, k)) for k in range(order + 1)]
+    gain = math.sqrt(sum(w * w for w in weights)) / 2.0**order  # per axis
+    half = order // 2
+    out = field
+    for axis in (0, 1):
+        padded = np.pad(out, [(half, order - half) if a == axis else (0, 0) for a in (0, 1)], mode="reflect")
+        size = out.shape[axis]
+        total = np.zeros_like(out)
+        for k, weight in enumerate(weights):
+            total = total + weight * np.take(padded, np.arange(k, k + size), axis=axis)
+        out = total / (2.0**order * gain)
+    return out
+
+
+def _flying(z: FloatArray, hit: npt.NDArray[np.bool_], model: KinectModel) -> FloatArray:
+    """Per pixel (H, W), the depth jump to the 4-neighbour that differs most (0: no depth edge there)."""
+    height, width = z.shape
+    best = np.zeros_like(z)
+    padded = np.pad(z, 1, mode="edge")
+    padded_hit = np.pad(hit, 1, mode="edge")
+    for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+        neighbour = padded[1 + dr : 1 + dr + height, 1 + dc : 1 + dc + width]
+        both = hit & padded_hit[1 + dr : 1 + dr + height, 1 + dc : 1 + dc + width]
+        jump = np.where(both, neighbour - z, 0.0)
+        best = np.where(np.abs(jump) > np.abs(best) + 1e-6, jump, best)  # ties (within 1 nm) keep the first
+    edge = np.abs(best) > np.maximum(model.flying_min_jump_mm, model.flying_jump * z)
+    return np.where(edge, best, 0.0)
+
+
+def kinect_depth(
+    z_true: FloatArray,
+    facing: FloatArray,
+    hit: npt.NDArray[np.bool_],
+    shadowed: npt.NDArray[np.bool_],
+    resolution: tuple[int, int],
+    rng: np.random.Generator,
+    model: KinectModel,
+) -> tuple[npt.NDArray[np.uint16], npt.NDArray[np.bool_]]:
+    """The sensor's depth (mm, uint16, 0 = no return) and where it returned, per pixel (flat, row-major).
+
+    ``z_true`` is the exact z of each pixel's first hit, ``facing`` the |cosine| between its ray
+    and the surface normal, ``shadowed`` where the projector cannot light it. Draws, always of the
+    image's size: the flying-pixel mix and choice, the correlated and the white noise, dropouts.
+    """
+    width, height = resolution
+    count = width * height
+    jump = _flying(z_true.reshape(height, width), hit.reshape(height, width), model).reshape(-1)
+    mix = rng.random(count)
+    flies = rng.random(count) < model.flying_share
+    z = z_true + np.where(flies, mix * jump, 0.0)
+
+    correlated = _binomial_filter(rng.standard_normal((height, width)), model.correlation_order).reshape(-1)
+    white = rng.standard_normal(count)
+    share = min(max(model.correlated_share, 0.0), 1.0)
+    unit = math.sqrt(share) * correlated + math.sqrt(1.0 - share) * white
+    theta = np.arccos(np.clip(facing, 0.0, 1.0))
+    grazing = theta**2 / np.maximum(np.pi / 2.0 - theta, 1e-3) ** 2
+    sigma = (
+        model.axial_base_mm
+        + model.axial_quadratic * (z - model.axial_offset_mm) ** 2
+        + model.angle_sigma_mm / np.sqrt(np.maximum(z, 1.0) / 1000.0) * grazing
+    )
+    z_noisy = z + sigma * unit
+
+    disparity = np.round(model.disparity_constant / np.where(z_noisy > 0.0, z_noisy, np.inf))
+    z_quantised = model.disparity_constant / np.where(disparity > 0.0, disparity, np.inf)
+    valid = hit & ~shadowed & (facing > model.grazing_cos) & (rng.random(count) > model.dropout)
+    valid &= (disparity > 0.0) & (z_quantised < model.max_range_mm)
+    depth = np.where(valid, np.round(z_quantised), 0.0).astype(np.uint16)
+    return depth, valid

@@ -1,0 +1,201 @@
+"""Generation-2 motion programmes: what an operator does to a body over one session (v2 presets).
+
+A programme is drawn per session from a rich space, and is a function of continuous time (like
+v1's motion), so every sensor can sample it at its own clock. Each channel is a non-periodic
+smooth random process: a cubic Hermite spline (local, C1) through Gaussian knots at jittered intervals of the
+session's own time scale, saturated into [-1, 1] with ``tanh``. Knot times and values come from
+their own seeded streams, so a scaled (shorter) session is a prefix of the full one.
+
+What each session does (which contacts, where, which limbs move) is drawn from its **role**:
+training and val sessions come from the same family; a test session combines, within the
+training range of every degree of freedom, things that no training session combines. The rules
+are in ``docs/presets.md``; ``Programme.to_metadata()`` is the JSON stored per session.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+from scipy.interpolate import CubicHermiteSpline
+
+__all__ = ["ROLES", "Programme", "Role", "SmoothProcess", "draw_programme"]
+
+Role = Literal["train", "val", "test"]
+ROLES: tuple[Role, ...] = ("train", "val", "test")
+FloatArray = npt.NDArray[np.float64]
+
+ZONES = ("front", "right", "back", "left")  # balloon quadrants; front faces the first Kinect (-y)
+ZONE_AZIMUTH = {"front": 0.0, "right": np.pi / 2, "back": np.pi, "left": -np.pi / 2}
+CONTACT_KINDS = ("palm", "fingertip", "tool")
+TOY_GROUPS = ("arm_left", "arm_right", "leg_left", "leg_right", "head", "squeeze")
+
+
+class SmoothProcess:
+    """``dims`` smooth random signals in (-1, 1), non-periodic, with knots about every ``time_scale_s``."""
+
+    def __init__(self, seed: list[int], dims: int, duration_s: float, time_scale_s: float) -> None:
+        times_rng, values_rng = np.random.default_rng([*seed, 0]), np.random.default_rng([*seed, 1])
+        count = int(np.ceil(duration_s / time_scale_s)) + 4
+        gaps = time_scale_s * times_rng.uniform(0.7, 1.3, size=count)
+        times = np.cumsum(gaps) - 2.0 * time_scale_s
+        values = values_rng.standard_normal((count, dims))
+        slopes = np.zeros_like(values)  # Catmull-Rom: each piece depends on its two neighbours only
+        slopes[1:-1] = (values[2:] - values[:-2]) / (times[2:] - times[:-2])[:, None]
+        self._spline = CubicHermiteSpline(times, values, slopes, axis=0)
+
+    def __call__(self, time_s: float) -> FloatArray:
+        return np.asarray(np.tanh(0.9 * self._spline(time_s)), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One named group of degrees of freedom: ``offset + amplitude * process(t)``, clipped to [-1, 1]."""
+
+    process: SmoothProcess
+    amplitude: FloatArray
+    offset: FloatArray
+
+    def __call__(self, time_s: float) -> FloatArray:
+        return np.asarray(np.clip(self.offset + self.amplitude * self.process(time_s), -1.0, 1.0))
+
+
+@dataclass
+class Programme:
+    """One session's deformation programme: session-level draws (``params``) and smooth channels."""
+
+    body: str
+    role: Role
+    time_scale_s: float
+    params: dict[str, Any]
+    channels: dict[str, Channel] = field(default_factory=dict)
+
+    def at(self, time_s: float) -> dict[str, FloatArray]:
+        """Every channel's value at ``time_s`` seconds into the session."""
+        return {name: channel(time_s) for name, channel in self.channels.items()}
+
+    def to_metadata(self) -> dict[str, Any]:
+        """The JSON description stored in the session's metadata."""
+        return {
+            "generation": 2,
+            "role": self.role,
+            "process": "cubic Hermite spline through Gaussian knots at jittered intervals, tanh-saturated",
+            "time_scale_s": round(self.time_scale_s, 4),
+            **self.params,
+            "channels": {
+                name: {
+                    "dims": len(channel.amplitude),
+                    "amplitude": [round(float(value), 4) for value in channel.amplitude],
+                    "offset": [round(float(value), 4) for value in channel.offset],
+                }
+                for name, channel in self.channels.items()
+            },
+        }
+
+
+class _Drawer:
+    """Builds one programme's channels, each from its own seeded stream."""
+
+    def __init__(self, seed: int, session: int, duration_s: float, time_scale_s: float) -> None:
+        self.seed, self.session, self.duration_s, self.time_scale_s = seed, session, duration_s, time_scale_s
+        self.channels: dict[str, Channel] = {}
+
+    def add(self, name: str, amplitude: Any, offset: Any = 0.0, *, slowness: float = 1.0) -> None:
+        amplitude = np.atleast_1d(np.asarray(amplitude, dtype=np.float64))
+        offset = np.broadcast_to(np.asarray(offset, dtype=np.float64), amplitude.shape).copy()
+        stream = [self.seed, 8, self.session, len(self.channels)]
+        process = SmoothProcess(stream, len(amplitude), self.duration_s, self.time_scale_s * slowness)
+        self.channels[name] = Channel(process, amplitude, offset)
+
+
+def draw_programme(body: str, seed: int, session: int, role: Role, duration_s: float) -> Programme:
+    """Session ``session``'s programme for ``body``, drawn for its ``role`` (deterministic in the arguments)."""
+    rng = np.random.default_rng([seed, 9, session])
+    time_scale = float(rng.uniform(1.0, 2.5))
+    drawer = _Drawer(seed, session, max(duration_s, 1.0), time_scale)
+    params = {"balloon": _balloon, "toy": _toy, "finger": _finger}[body](rng, role, session, drawer)
+    return Programme(body, role, time_scale, params, drawer.channels)
+
+
+def _balloon(rng: np.random.Generator, role: Role, session: int, drawer: _Drawer) -> dict[str, Any]:
+    """1 to 3 contacts; training and val keep a session's contacts on one half (two adjacent quadrants),
+    with at most two contact kinds; a test session presses from opposite quadrants, with all three kinds."""
+    count = int(rng.integers(2, 4)) if role == "test" else int(rng.integers(1, 4))
+    first = int(rng.integers(0, 4))
+    pair = [int(kind) for kind in rng.choice(len(CONTACT_KINDS), size=2, replace=False)]
+    if role == "train":  # training covers every count, quadrant and kind: the session's index cycles them
+        count, first, pair = 1 + session % 3, session % 4, [session % 3, (session + 1) % 3]
+    if role == "test":
+        zones = [ZONES[(first + 2 * (index % 2)) % 4] for index in range(count)]  # across the balloon
+        kinds = [CONTACT_KINDS[(session + index) % 3] for index in range(count)]
+        if count == 3:
+            kinds = list(rng.permutation(CONTACT_KINDS))
+    else:
+        half = (ZONES[first], ZONES[(first + 1) % 4])
+        zones = [half[int(rng.integers(0, 2))] for _ in range(count)]
+        picks = [index % 2 if role == "train" else int(rng.integers(0, 2)) for index in range(count)]
+        kinds = [CONTACT_KINDS[pair[pick]] for pick in picks]
+    contacts = []
+    for zone, kind in zip(zones, kinds, strict=True):
+        contacts.append(
+            {
+                "kind": str(kind),
+                "zone": zone,
+                "home_azimuth": round(ZONE_AZIMUTH[zone] + float(rng.uniform(-0.6, 0.6)), 4),
+                "home_elevation": round(float(rng.uniform(-0.35, 0.9)), 4),
+                "slide_rad": round(float(rng.uniform(0.1, 0.6)), 4),
+                "max_depth_fraction": round(float(rng.uniform(0.12, 0.30)), 4),
+                "duty": round(float(rng.uniform(0.2, 0.7)), 4),
+            }
+        )
+    drawer.add("press", [1.0] * count, [contact["duty"] for contact in contacts])
+    drawer.add("slide", [1.0] * (2 * count), slowness=2.5)
+    drawer.add("squash", [float(rng.uniform(0.3, 1.0))], slowness=2.0)
+    return {"contacts": contacts, "squash_axis": [round(float(v), 4) for v in _unit(rng, up_bias=2.0)]}
+
+
+def _toy(rng: np.random.Generator, role: Role, session: int, drawer: _Drawer) -> dict[str, Any]:
+    """Training and val move two or three of the six groups through their full range (the rest hold still,
+    drifting a little); a test session moves five or six groups at once."""
+    size = (6 if session % 2 == 0 else 5) if role == "test" else int(rng.integers(2, 4))
+    order = [int(group) for group in rng.permutation(len(TOY_GROUPS))]
+    if role == "train":  # training covers every group: the session's index picks two groups first
+        first = [session % len(TOY_GROUPS), (session + 4) % len(TOY_GROUPS)]
+        order = first + [group for group in order if group not in first]
+    active = sorted(TOY_GROUPS[group] for group in order[:size])
+    rest = 0.12
+    for limb in TOY_GROUPS[:4]:
+        dims = 4 if limb.startswith("arm") else 3  # arms: swing, raise, twist, bend; legs: swing, spread, bend
+        drawer.add(limb, [1.0 if limb in active else rest] * dims)
+    drawer.add("head", [0.9 if "head" in active else rest] * 3)  # nod, turn, tilt
+    drawer.add("squeeze", [1.0 if "squeeze" in active else rest] * 3, slowness=0.8)  # torso x, torso y, head
+    drawer.add("held", [1.0] * 6, slowness=2.0)  # the whole toy held and turned by hand
+    return {"active": active, "still_amplitude": rest}
+
+
+def _finger(rng: np.random.Generator, role: Role, session: int, drawer: _Drawer) -> dict[str, Any]:
+    """Training and val: a contact on the proximal half with any bend, or on the distal half of a little-bent
+    finger; a test session presses the distal half of a strongly bent, twisted finger."""
+    family = [("proximal", "strong"), ("distal", "mild"), ("proximal", "mild")]
+    drawn = family[int(rng.integers(0, 3))]
+    zone, regime = ("distal", "strong") if role == "test" else family[session % 3] if role == "train" else drawn
+    low, high = (0.45, 1.0) if regime == "strong" else (0.0, 0.55)
+    drawer.add("pressure", [high - low], [high + low - 1.0])  # (value + 1) / 2 spans [low, high]
+    drawer.add("twist", [float(rng.uniform(0.5, 1.0))], slowness=1.5)
+    drawer.add("lateral", [float(rng.uniform(0.3, 1.0))], slowness=1.5)
+    along = (0.2, 0.55) if zone == "proximal" else (0.55, 0.95)
+    drawer.add("contact", [1.0, 1.0, 1.0], [float(rng.uniform(0.0, 0.5)), 0.0, 0.0])  # press, along, around
+    return {
+        "contact_zone": zone,
+        "bend_regime": regime,
+        "pressure_range": [low, high],
+        "contact_along_range": list(along),
+        "contact_side_rad": round(float(rng.uniform(-1.2, 1.2)), 4),
+    }
+
+
+def _unit(rng: np.random.Generator, up_bias: float = 0.0) -> FloatArray:
+    vector = rng.standard_normal(3) + np.array([0.0, 0.0, up_bias])
+    return np.asarray(vector / np.linalg.norm(vector))
