@@ -53,10 +53,11 @@ def capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def reference(capture: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[str, float]:
     """The fingerprint of a complete conversion, and how long the command takes."""
     destination = tmp_path_factory.mktemp("reference") / "out.h5"
-    started = time.perf_counter()
-    finished = subprocess.run(convert_command(capture, destination), capture_output=True, text=True, check=False)
-    elapsed = time.perf_counter() - started
-    assert finished.returncode == 0, finished.stderr
+    for _ in range(2):  # the first run of a fresh clone also compiles every module: time the second
+        started = time.perf_counter()
+        finished = subprocess.run(convert_command(capture, destination), capture_output=True, text=True, check=False)
+        elapsed = time.perf_counter() - started
+        assert finished.returncode == 0, finished.stderr
     with open_dataset(destination) as dataset:
         return dataset.fingerprint, elapsed
 
