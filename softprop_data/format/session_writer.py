@@ -228,27 +228,16 @@ class SessionWriter:
                 if colors.dtype != np.uint8 or colors.shape != points.shape:
                     raise RecordError(f"{place}: view {name!r} colors must be ({len(points)}, 3) uint8 RGB")
             width, height = view.resolution
-            visibility = None
-            if cloud.visibility is not None:
-                visibility = np.asarray(cloud.visibility)
-                if visibility.dtype != np.bool_ or visibility.shape != (height, width):
-                    raise RecordError(
-                        f"{place}: view {name!r} visibility has shape {visibility.shape} and dtype "
-                        f"{visibility.dtype}; give a ({height}, {width}) bool mask"
-                    )
-            pixel_class = None
-            if cloud.pixel_class is not None:
-                pixel_class = np.asarray(cloud.pixel_class)
-                if pixel_class.dtype != np.uint8 or pixel_class.shape != (height, width):
-                    raise RecordError(
-                        f"{place}: view {name!r} pixel_class has shape {pixel_class.shape} and dtype "
-                        f"{pixel_class.dtype}; give a ({height}, {width}) uint8 mask of PixelClass values"
-                    )
-                if pixel_class.size and int(pixel_class.max()) > max(PixelClass):
-                    raise RecordError(
-                        f"{place}: view {name!r} pixel_class holds {int(pixel_class.max())}; give PixelClass values "
-                        "(0 background, 1 body, 2 occluder, 3 unknown)"
-                    )
+            where = f"{place}: view {name!r}"
+            visibility = _view_mask(cloud.visibility, np.bool_, (height, width), f"{where} visibility", "bool mask")
+            pixel_class = _view_mask(
+                cloud.pixel_class, np.uint8, (height, width), f"{where} pixel_class", "uint8 mask of PixelClass values"
+            )
+            if pixel_class is not None and pixel_class.size and int(pixel_class.max()) > max(PixelClass):
+                raise RecordError(
+                    f"{place}: view {name!r} pixel_class holds {int(pixel_class.max())}; give PixelClass values "
+                    "(0 background, 1 body, 2 occluder, 3 unknown)"
+                )
             prepared[name] = ViewCloud(points.astype(np.float32), colors, visibility, pixel_class)
         return prepared
 
@@ -318,3 +307,15 @@ class SessionWriter:
                 view_columns.finish()
         self._closed = True
         self._on_close(self)
+
+
+def _view_mask(
+    mask: npt.ArrayLike | None, dtype: type[np.generic], shape: tuple[int, int], what: str, kind: str
+) -> npt.NDArray[Any] | None:
+    """A per-pixel mask of a view as given, or None; refused unless it is ``shape`` of ``dtype``."""
+    if mask is None:
+        return None
+    array = np.asarray(mask)
+    if array.dtype != dtype or array.shape != shape:
+        raise RecordError(f"{what} has shape {array.shape} and dtype {array.dtype}; give a {shape} {kind}")
+    return array

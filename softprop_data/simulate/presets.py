@@ -136,21 +136,10 @@ def _v1(
 
 
 def _v2(name: str, body: BodyName, *, frames_per_session: int, seed: int, occluders: str) -> Preset:
-    """A v2 preset: seven sessions, s01-s04 train, s05 val, s06-s07 test; truth always written."""
-    return Preset(
-        name=name,
-        body=body,
-        sessions=7,
-        frames_per_session=frames_per_session,
-        seed=seed,
-        image_size=(DEFAULT_IMAGE_SIZE, DEFAULT_IMAGE_SIZE),
-        depth_size=(320, 240),
-        views=1,
-        occluders=occluders,
-        test_sessions=("s06", "s07"),
-        generation=2,
-        val_sessions=("s05",),
-    )
+    """A v2 preset: a v1 preset's images and view, seven sessions (s01-s04 train, s05 val, s06-s07 test); truth
+    always written."""
+    v1 = _v1(name, body, frames_per_session=frames_per_session, seed=seed, occluders=occluders)
+    return dataclasses.replace(v1, sessions=7, test_sessions=("s06", "s07"), generation=2, val_sessions=("s05",))
 
 
 _HANDS = "1 to 3 hands with forearms per session (compliant deformation)"

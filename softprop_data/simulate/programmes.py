@@ -19,7 +19,6 @@ from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy.interpolate import CubicHermiteSpline
 
 __all__ = ["ROLES", "Programme", "Role", "SmoothProcess", "draw_programme"]
 
@@ -44,6 +43,8 @@ class SmoothProcess:
         values = values_rng.standard_normal((count, dims))
         slopes = np.zeros_like(values)  # Catmull-Rom: each piece depends on its two neighbours only
         slopes[1:-1] = (values[2:] - values[:-2]) / (times[2:] - times[:-2])[:, None]
+        from scipy.interpolate import CubicHermiteSpline  # 1.4 s of imports: only when a v2 session is simulated
+
         self._spline = CubicHermiteSpline(times, values, slopes, axis=0)
 
     def __call__(self, time_s: float) -> FloatArray:

@@ -371,36 +371,9 @@ def render_external(
     color = _shade(
         scene, outer_color, geometry, facing, origins, directions, distance, hits["primitive_ids"], pixel_angle
     )
-    on_tag = geometry == scene.tag_geometry
-    color += rng.standard_normal((len(color), 1), dtype=np.float32) * np.float32(2.0)
-    color_image = np.clip(color, 0.0, 255.0, out=color).astype(np.uint8)
-
-    visible = ((geometry == 0) | on_tag) & valid
-    columns, rows = _pixel_grid(width, height)
-    z = depth.astype(np.float64)[visible]
-    camera_points = np.column_stack(
-        [
-            (columns[visible] - intrinsics[0, 2]) / intrinsics[0, 0] * z,
-            (rows[visible] - intrinsics[1, 2]) / intrinsics[1, 1] * z,
-            z,
-        ]
-    )
-    points_body = transform_points(body_view, camera_points).astype(np.float32)
-    point_colors = color_image[visible]
-    if len(points_body) > max_points:
-        keep = np.sort(rng.choice(len(points_body), size=max_points, replace=False))
-        points_body, point_colors = points_body[keep], point_colors[keep]
-
-    pixel_class = None
-    if with_classes:
-        pixel_class = _pixel_classes(scene, geometry, origins, directions).reshape(height, width)
-    return ExternalRender(
-        depth=depth.reshape(height, width),
-        color=color_image.reshape(height, width, 3),
-        visibility=visible.reshape(height, width),
-        points_body=points_body,
-        point_colors=point_colors,
-        pixel_class=pixel_class,
+    rays = (origins, directions)
+    return _capture(
+        scene, rays, resolution, geometry, valid, depth, color, intrinsics, body_view, rng, max_points, with_classes
     )
 
 
@@ -439,9 +412,31 @@ def _render_external_v2(
     color = _shade(
         scene, outer_color, geometry, facing, origins, directions, distance, hits["primitive_ids"], pixel_angle
     )
+    rays = (origins, directions)
+    return _capture(
+        scene, rays, resolution, geometry, valid, depth, color, intrinsics, body_view, rng, max_points, with_classes
+    )
+
+
+def _capture(
+    scene: FrameScene,
+    rays: tuple[FloatArray, FloatArray],
+    resolution: tuple[int, int],
+    geometry: npt.NDArray[np.int64],
+    valid: npt.NDArray[np.bool_],
+    depth: npt.NDArray[np.uint16],
+    color: npt.NDArray[np.float32],
+    intrinsics: FloatArray,
+    body_view: FloatArray,
+    rng: np.random.Generator,
+    max_points: int,
+    with_classes: bool,
+) -> ExternalRender:
+    """What both Kinect models make of a shaded, measured view (flat per-pixel arrays): colour noise, the body's
+    points from its valid depth pixels (at most ``max_points``), and the pixel classes when asked for."""
+    width, height = resolution
     color += rng.standard_normal((len(color), 1), dtype=np.float32) * np.float32(2.0)
     color_image = np.clip(color, 0.0, 255.0, out=color).astype(np.uint8)
-
     visible = ((geometry == 0) | (geometry == scene.tag_geometry)) & valid
     columns, rows = _pixel_grid(width, height)
     z = depth.astype(np.float64)[visible]
@@ -459,7 +454,7 @@ def _render_external_v2(
         points_body, point_colors = points_body[keep], point_colors[keep]
     pixel_class = None
     if with_classes:
-        pixel_class = _pixel_classes(scene, geometry, origins, directions).reshape(height, width)
+        pixel_class = _pixel_classes(scene, geometry, *rays).reshape(height, width)
     return ExternalRender(
         depth=depth.reshape(height, width),
         color=color_image.reshape(height, width, 3),
