@@ -1,7 +1,8 @@
 """The ``softprop-data`` command line: parse arguments, call the library, print.
 
 Bad data (any ``SoftPropError``) prints one line and exits 1; bad usage (click's own usage errors,
-``OutputExistsError`` and ``UsageError``) prints one line and exits 2.
+``OutputExistsError`` and ``UsageError``) prints one line and exits 2, and so does a command that needs an
+optional extra that is not installed (torch, for train, predict, bench and ablate).
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from softprop_data.errors import OutputExistsError, SoftPropError, UsageError
 EXIT_BAD_DATA = 1
 EXIT_BAD_USAGE = 2
 PROGRAM = "softprop-data"
+EXTRAS = {"torch": "models"}
+"""Optional dependencies, by top-level module, and the extra that installs each."""
 
 
 def usage_line(error: click.UsageError) -> str:
@@ -24,6 +27,18 @@ def usage_line(error: click.UsageError) -> str:
     message = " ".join(error.format_message().split())
     words = error.ctx.command_path.split()[1:] if error.ctx is not None else []
     return f"error: {message} (see '{' '.join([PROGRAM, *words, '--help'])}')"
+
+
+def missing_extra_line(error: ModuleNotFoundError, ctx: click.Context) -> str | None:
+    """One line for a missing optional dependency, or None when ``error`` is about another module."""
+    module = (error.name or "").split(".")[0]
+    if module not in EXTRAS:
+        return None
+    command = " ".join([PROGRAM, *([ctx.invoked_subcommand] if ctx.invoked_subcommand else [])])
+    return (
+        f"error: {command} needs {module}, which is not installed here; "
+        f"install it with pip install 'softprop-data[{EXTRAS[module]}]' (make test and make demo do)"
+    )
 
 
 def _bad_usage(error: click.UsageError) -> NoReturn:
@@ -54,6 +69,12 @@ class _Group(click.Group):
         except SoftPropError as error:
             click.echo(f"error: {error}", err=True)
             sys.exit(EXIT_BAD_DATA)
+        except ModuleNotFoundError as error:
+            line = missing_extra_line(error, ctx)
+            if line is None:
+                raise
+            click.echo(line, err=True)
+            sys.exit(EXIT_BAD_USAGE)
         except KeyboardInterrupt:
             click.echo("interrupted; nothing was written", err=True)
             sys.exit(130)

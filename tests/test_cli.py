@@ -144,3 +144,38 @@ def test_migrate_on_a_current_file_says_there_is_nothing_to_do(dataset_path: Pat
     assert result.exit_code == 1
     assert "nothing to migrate" in result.output
     assert not (tmp_path / "new.h5").exists()
+
+
+WITHOUT_TORCH = """
+import json, sys
+sys.modules["torch"] = None  # what an install without the [models] extra looks like to an import
+from click.testing import CliRunner
+from softprop_data.cli import main
+folder = sys.argv[1]
+calls = {
+    "train": ["train", f"{folder}/d.h5", "--split", f"{folder}/s.json", "-o", f"{folder}/run"],
+    "predict": ["predict", folder, f"{folder}/d.h5", "--split", f"{folder}/s.json", "-o", f"{folder}/p.h5"],
+    "bench": ["bench", folder],
+    "ablate": ["ablate", f"{folder}/d.h5", "--split", f"{folder}/s.json", "-o", f"{folder}/ablate"],
+}
+results = {}
+for name, arguments in calls.items():
+    result = CliRunner().invoke(main, arguments)
+    results[name] = [result.exit_code, result.output, repr(result.exception)]
+print(json.dumps(results))
+"""
+
+
+def test_model_commands_without_torch_say_to_install_the_models_extra_in_one_line(tmp_path: Path) -> None:
+    for name in ("d.h5", "s.json"):
+        (tmp_path / name).write_bytes(b"")
+    done = subprocess.run(
+        [sys.executable, "-c", WITHOUT_TORCH, str(tmp_path)], capture_output=True, text=True, check=True
+    )
+    for command, (code, output, exception) in json.loads(done.stdout).items():
+        assert code == 2, (command, output, exception)
+        assert output.strip().splitlines() == [
+            f"error: softprop-data {command} needs torch, which is not installed here; install it with "
+            "pip install 'softprop-data[models]' (make test and make demo do)"
+        ]
+    assert not (tmp_path / "run").exists() and not (tmp_path / "ablate").exists()

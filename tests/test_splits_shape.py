@@ -18,8 +18,13 @@ from softprop_data.splits import SplitError, make_split, official_split, read_ma
 from softprop_data.splits.shape import CLOUD_POINTS, TRUTH_VERTICES, chamfer_to_each
 
 SCHEMA = Path(__file__).resolve().parents[1] / "schemas" / "split-1.1.json"
-HEAD_TOY_V1_SPLIT_SHA256 = "87793dd91f5dc9212e2e057aaf7866044578e2ab19b1d7eb145bd9c0ef502b9a"
-"""``split --preset toy-v1`` of toy-v1 at scale 0.004, depth 32x24, written by the code before manifest 1.1."""
+HEAD_TOY_V1_SPLIT_SHA256 = {
+    "87793dd91f5dc9212e2e057aaf7866044578e2ab19b1d7eb145bd9c0ef502b9a",
+    "7c7fc73cf745c241a55e729a4af01fa7445ad4611ad975fe7ce00c3435d90e2d",
+}
+"""``split --preset toy-v1`` of toy-v1 at scale 0.004, depth 32x24, written by the code before manifest 1.1 (git
+archive 57f1ff6): one per CPU it ran on (an Intel Xeon @ 2.00GHz, an AMD EPYC with AVX-512), since the manifest cites
+the dataset's fingerprint and v1 renders differ by a few ulp between CPUs (docs/simulator.md)."""
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +132,7 @@ def test_split_preset_v1_writes_the_bytes_of_before(tmp_path: Path, monkeypatch:
     dataset = simulate(get_preset("toy-v1").config(0.004, depth_size=(32, 24)), tmp_path / "toy.h5")
     written = official_split(dataset, "toy-v1", tmp_path / "split.json")
     assert written.manifest.version == "1.0.0" and not written.manifest.leakage.has_shape  # type: ignore[union-attr]
-    assert written.sha256 == HEAD_TOY_V1_SPLIT_SHA256
+    assert written.sha256 in HEAD_TOY_V1_SPLIT_SHA256
 
 
 def test_a_v2_official_split_has_train_val_and_test_sessions_and_the_shape_figure(

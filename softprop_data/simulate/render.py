@@ -307,23 +307,31 @@ def _shade(
 
 
 def _pixel_classes(
-    scene: FrameScene, geometry: npt.NDArray[np.int64], origins: FloatArray, directions: FloatArray
+    scene: FrameScene,
+    geometry: npt.NDArray[np.int64],
+    origins: FloatArray,
+    directions: FloatArray,
+    tags_occlude: bool = False,
 ) -> npt.NDArray[np.uint8]:
     """Each pixel's :class:`PixelClass` from the first hit of its ray (-1: nothing), exactly.
 
     BODY where the first hit is the body or a tag, whether or not the sensor returned a depth
     there; OCCLUDER where it is an occluder (hand, forearm, tool) and the body lies behind it (the
     same ray, cast without the occluders, hits the body or a tag); BACKGROUND otherwise: the
-    curtain, nothing, or an occluder with no body behind it.
+    curtain, nothing, or an occluder with no body behind it. ``tags_occlude`` (v2): the tag plates
+    are rigid boards on the body, not its surface: their pixels are OCCLUDER.
     """
-    body_ids = [0] if scene.tag_geometry < 0 else [0, scene.tag_geometry]
+    tag_is_body = scene.tag_geometry >= 0 and not tags_occlude
+    body_ids = [0, scene.tag_geometry] if tag_is_body else [0]
     classes = np.full(len(geometry), PixelClass.BACKGROUND, dtype=np.uint8)
     classes[np.isin(geometry, body_ids)] = PixelClass.BODY
     if scene.occluder_geometry >= 0:
         in_front = np.flatnonzero(geometry == scene.occluder_geometry)
         behind = scene.cast_without_occluders(origins[in_front], directions[in_front])["geometry_ids"].astype(np.int64)
-        hides_body = np.isin(behind, body_ids)
+        hides_body = np.isin(behind, [0] if scene.tag_geometry < 0 else [0, scene.tag_geometry])
         classes[in_front[hides_body]] = PixelClass.OCCLUDER
+    if scene.tag_geometry >= 0 and tags_occlude:
+        classes[geometry == scene.tag_geometry] = PixelClass.OCCLUDER
     return classes
 
 
@@ -413,9 +421,19 @@ def _render_external_v2(
         scene, outer_color, geometry, facing, origins, directions, distance, hits["primitive_ids"], pixel_angle
     )
     rays = (origins, directions)
-    return _capture(
-        scene, rays, resolution, geometry, valid, depth, color, intrinsics, body_view, rng, max_points, with_classes
-    )
+    measured = (resolution, geometry, valid, depth, color, intrinsics, body_view, rng, max_points, with_classes)
+    return _capture(scene, rays, *measured, curated=True)
+
+
+def _without_outliers(
+    points: npt.NDArray[np.float32], colors: npt.NDArray[np.uint8]
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8]]:
+    """The cloud a curator keeps (v2): the converter's statistical outlier removal, which takes the flying pixels
+    that left the surface (docs/converting.md, step 4); the depth image keeps them."""
+    from softprop_data.capture.cleaning import outlier_mask
+
+    keep = ~outlier_mask(points)
+    return points[keep], colors[keep]
 
 
 def _capture(
@@ -431,13 +449,17 @@ def _capture(
     rng: np.random.Generator,
     max_points: int,
     with_classes: bool,
+    curated: bool = False,
 ) -> ExternalRender:
     """What both Kinect models make of a shaded, measured view (flat per-pixel arrays): colour noise, the body's
-    points from its valid depth pixels (at most ``max_points``), and the pixel classes when asked for."""
+    points from its valid depth pixels (at most ``max_points``), and the pixel classes when asked for.
+
+    ``curated`` (v2) makes the cloud a curator's: the tag plates left out (rigid boards, masked by their detected
+    pose; their pixels are OCCLUDER) and the flying pixels that left the surface removed as outliers."""
     width, height = resolution
     color += rng.standard_normal((len(color), 1), dtype=np.float32) * np.float32(2.0)
     color_image = np.clip(color, 0.0, 255.0, out=color).astype(np.uint8)
-    visible = ((geometry == 0) | (geometry == scene.tag_geometry)) & valid
+    visible = ((geometry == 0) | ((geometry == scene.tag_geometry) & (not curated))) & valid
     columns, rows = _pixel_grid(width, height)
     z = depth.astype(np.float64)[visible]
     camera_points = np.column_stack(
@@ -449,12 +471,14 @@ def _capture(
     )
     points_body = transform_points(body_view, camera_points).astype(np.float32)
     point_colors = color_image[visible]
+    if curated:
+        points_body, point_colors = _without_outliers(points_body, point_colors)
     if len(points_body) > max_points:
         keep = np.sort(rng.choice(len(points_body), size=max_points, replace=False))
         points_body, point_colors = points_body[keep], point_colors[keep]
     pixel_class = None
     if with_classes:
-        pixel_class = _pixel_classes(scene, geometry, *rays).reshape(height, width)
+        pixel_class = _pixel_classes(scene, geometry, *rays, tags_occlude=curated).reshape(height, width)
     return ExternalRender(
         depth=depth.reshape(height, width),
         color=color_image.reshape(height, width, 3),

@@ -17,7 +17,9 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
+from softprop_data.records.dataset import PixelClass
 from softprop_data.simulate import render
+from softprop_data.simulate.bodies import TagSpec
 from softprop_data.simulate.geometry import intrinsics_from_fov
 from softprop_data.simulate.kinect import KinectModel, exact_hits
 from softprop_data.simulate.meshes import TriangleMesh, sphere
@@ -62,6 +64,41 @@ def test_depth_edges_return_mixed_depths_between_the_surfaces_in_v2_only() -> No
         assert np.ptp(v1[max(row - 1, 0) : row + 2, max(column - 1, 0) : column + 2]) > 500
     for depth in (v1, capture(body, dataclasses.replace(KinectModel(), flying_share=0.0)).depth):
         assert not ((depth > 760) & (depth < 1400)).any()
+
+
+def test_v2_clouds_keep_no_flying_pixel_that_left_the_surface_though_the_depth_image_does() -> None:
+    resolution = (160, 120)  # the outlier removal needs a silhouette that is a small share of the view
+    intrinsics = intrinsics_from_fov(*resolution, 58.0)
+    scene = FrameScene(box(100.0, 800.0), None, quad(5000.0, 1500.0), None, np.eye(4))  # box z 700-900, wall 1500
+    kinect = dataclasses.replace(QUIET, flying_share=1.0)
+    rng = np.random.default_rng(0)
+    raw = render_external(
+        scene, (200, 180, 160), intrinsics, resolution, np.eye(4), rng, KinectNoise(), 10**6, True, kinect
+    )
+    mixed = (raw.depth > 950) & (raw.depth < 1450) & (raw.pixel_class == PixelClass.BODY)
+    assert mixed.sum() >= 30  # box pixels whose depth flew far behind the box
+    assert raw.points_body[:, 2].max() < 950.0  # none of them in its cloud
+    assert len(raw.points_body) > 0.9 * raw.visibility.sum()  # the face's own points stay
+
+
+def _tagged_box(kinect: KinectModel | None) -> Any:
+    facing_camera = np.diag([1.0, -1.0, -1.0, 1.0])  # the tag's z (out of it) towards the camera
+    facing_camera[:3, 3] = [0.0, 0.0, 690.0]  # a rigid plate 10 mm in front of the box
+    tags = TagSpec("tag36h11", 48.0, {0: facing_camera})
+    scene = FrameScene(box(100.0, 800.0), None, quad(5000.0, 1500.0), tags, np.eye(4))
+    rng = np.random.default_rng(0)
+    return render_external(
+        scene, (200, 180, 160), INTRINSICS, RESOLUTION, np.eye(4), rng, KinectNoise(), 10**6, True, kinect
+    )
+
+
+def test_v2_leaves_the_tag_plates_out_of_the_cloud_and_classes_them_occluder_where_v1_keeps_them_as_body() -> None:
+    v1, v2 = _tagged_box(None), _tagged_box(QUIET)
+    plate = v2.pixel_class == PixelClass.OCCLUDER
+    assert plate.sum() >= 20 and abs(np.median(v2.depth[plate]) - 690.0) < 3.0
+    assert np.all(v1.pixel_class[plate] == PixelClass.BODY) and not np.any(v1.pixel_class == PixelClass.OCCLUDER)
+    assert v1.visibility[plate].mean() > 0.9 and not v2.visibility[plate].any()
+    assert np.sum(v1.points_body[:, 2] < 695.0) >= 20 and np.mean(v2.points_body[:, 2] < 695.0) < 0.005
 
 
 def test_the_projector_shadow_is_a_band_on_the_far_side_from_the_projector_as_wide_as_the_baseline_says() -> None:

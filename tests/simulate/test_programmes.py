@@ -24,11 +24,19 @@ V2 = ("balloon-v2", "toy-v2", "finger-v2")
 ROLES = PRESETS["balloon-v2"].roles
 FAST = {"depth_size": (48, 36), "image_size": (16, 16)}
 
-# Written by HEAD's code before generation 2 existed (git archive HEAD, SOURCE_DATE_EPOCH=1700000000):
-# a v1 preset must keep producing exactly these bytes.
+# Written by the code before generation 2 existed (git archive 57f1ff6, SOURCE_DATE_EPOCH=1700000000): a v1 preset
+# must keep producing exactly these bytes. v1 renders take Embree's distances, which differ by a few ulp between
+# CPUs (docs/simulator.md), so each CPU the old code ran on has its own bytes: an Intel Xeon @ 2.00GHz (first) and
+# an AMD EPYC with AVX-512 (second). On another CPU, add its pair from the old code (git archive 57f1ff6).
 V1_FILE_SHA256 = {
-    ("balloon-v1", False): "a635932d849e646a0289a4bba97287b1deb28cc70422719d16fc0a520247a039",
-    ("toy-v1", True): "d03b9870848be2b8451926562ef1cd913e8da8d43bbbbd5fdeec4e2e1820dfb5",
+    ("balloon-v1", False): {
+        "a635932d849e646a0289a4bba97287b1deb28cc70422719d16fc0a520247a039",
+        "518fa2a64bc69348da82159b008e32ca564e9803e18e7b8ee0520b722828e389",
+    },
+    ("toy-v1", True): {
+        "d03b9870848be2b8451926562ef1cd913e8da8d43bbbbd5fdeec4e2e1820dfb5",
+        "d5ad0130852201bfb878279e63b6d13c9cdbaa8229006e531b8e86bc48ec9154",
+    },
 }
 V1_CONFIG_SHA256 = {"balloon-v1": "940fac1d082d0418", "toy-v1": "4f5ca1170439af1a"}
 
@@ -42,7 +50,7 @@ def test_a_v1_preset_writes_the_same_bytes_as_before_generation_two(
     assert "generation" not in config.to_dict() and "roles" not in config.to_dict()
     assert config.sha256().startswith(V1_CONFIG_SHA256[name])
     simulate(config, tmp_path / "v1.h5", truth=truth)
-    assert hashlib.sha256((tmp_path / "v1.h5").read_bytes()).hexdigest() == V1_FILE_SHA256[(name, truth)]
+    assert hashlib.sha256((tmp_path / "v1.h5").read_bytes()).hexdigest() in V1_FILE_SHA256[(name, truth)]
 
 
 def test_v2_presets_have_train_val_and_test_sessions_and_always_carry_truth() -> None:

@@ -74,16 +74,24 @@ def test_source_date_epoch_makes_the_bytes_identical(tmp_path: Path, monkeypatch
 
 V1_BYTES = {
     "balloon": (
-        "86dedef5208ee27299d2dcbdf0a59b10060f1ca85f889cd3938e8afb372da976",
+        {
+            "86dedef5208ee27299d2dcbdf0a59b10060f1ca85f889cd3938e8afb372da976",
+            "7be67d916b5fc33345d1006896d02cf59fc273b3fde6b0e4b22d93e25b266ab3",
+        },
         "f6eb2c26bf94c60b51fc9efe4802f49f93b4b35caaca115034e75c58dffb8912",
     ),
     "toy": (
-        "95f4e2198b33139df3435370c316df7caaacfa1e31042ebe1d7d098813c4f1db",
+        {
+            "95f4e2198b33139df3435370c316df7caaacfa1e31042ebe1d7d098813c4f1db",
+            "cdc6916ad0d26b2ddb783732fa94a57828db888c08274d96eeca002b3148dd7f",
+        },
         "93a99cf10c62a434e44ce1b15d7daa1b48277eee8a4508cab474c3b164955695",
     ),
 }
-"""(file sha256, content fingerprint) of ``v1_config(body)`` as the simulator wrote it before format 1.1 (commit
-d5da812, softprop-data 0.1.0, h5py 3.16, SOURCE_DATE_EPOCH 1700000000): without --truth the bytes must not move."""
+"""(file sha256s, content fingerprint) of ``v1_config(body)`` as the simulator wrote it before format 1.1 (commit
+d5da812, softprop-data 0.1.0, h5py 3.16, SOURCE_DATE_EPOCH 1700000000): without --truth the bytes must not move.
+The content is the same on every CPU measured, the file bytes are not (the compressed chunks differ): one sha256
+per CPU the old code ran on, an Intel Xeon @ 2.00GHz and an AMD EPYC with AVX-512."""
 
 
 def v1_config(body: str) -> SimulationConfig:
@@ -110,7 +118,9 @@ def test_without_truth_the_output_is_the_format_1_0_file_byte_for_byte(
         fingerprint = dataset.fingerprint
     with h5py.File(path) as file:
         assert file.attrs["schema_version"] == "1.0.0"
-    assert (hashlib.sha256(path.read_bytes()).hexdigest(), fingerprint) == V1_BYTES[body]
+    file_sha256s, content = V1_BYTES[body]
+    assert fingerprint == content
+    assert hashlib.sha256(path.read_bytes()).hexdigest() in file_sha256s
 
 
 def test_an_existing_dataset_is_refused_unless_overwrite_and_truth_writes_no_side_file(tmp_path: Path) -> None:
