@@ -1,12 +1,13 @@
 """``softprop-data demo``: the whole paper on simulated bodies, stage by stage, under one folder.
 
-1. simulate small versions of the toy-v1 (5 cameras, free deformation) and balloon-v1 (1 camera,
-   compliant, occluding hands) presets, and record short captures of them as a rig would:
-   ROS2 bags, an LCM log and a raw capture folder;
+1. simulate small versions of the toy-v2 (6 cameras riding their parts, free deformation) and
+   balloon-v2 (1 camera, compliant, pressed by hands, fingertips and a tool) presets, with truth,
+   and record short captures of the v1 bodies as a rig would: ROS2 bags, an LCM log and a raw
+   capture folder;
 2. convert the recordings back (with their sync reports), validate and summarise everything;
 3. split each dataset by session (the official split) and the toy also at random, to show the
    leakage report's contrast;
-4. fit the knn and rest baselines, train deepsoro under a CPU budget and predict;
+4. fit the knn and rest baselines, train deepsoro for a fixed number of steps and predict;
 5. score every submission, plain and occlusion-aware;
 6. submit each to a leaderboard store in the folder and render its pages;
 7. draw a frame (images, clouds, errors) and a Table II-style speed plot;
@@ -41,7 +42,9 @@ __all__ = ["DemoPlan", "DemoResult", "demo_plan", "run_demo"]
 
 Echo = Callable[[str], None]
 ProgressFactory = Callable[[str, int], Callable[[int], None]]
-DATASETS = {"toy": "toy-v1", "balloon": "balloon-v1"}
+DATASETS = {"toy": "toy-v2", "balloon": "balloon-v2"}
+RECORDED_PRESETS = {"toy": "toy-v1", "balloon": "balloon-v1"}
+"""The recordings show the converters at work: the v1 bodies' two-session captures are enough for that."""
 RECORDINGS = {"balloon-rosbag2": ("balloon", "rosbag2"), "toy-lcm": ("toy", "lcm"), "balloon-raw": ("balloon", "raw")}
 METHODS = ("knn", "rest", "deepsoro")
 STAGES_FILE = "stages.json"
@@ -59,11 +62,11 @@ def _fractions(leakage: dict[str, Any]) -> str:
 
 @dataclass(frozen=True)
 class DemoPlan:
-    """The demo's sizes: small versions of the presets and a CPU training budget."""
+    """The demo's sizes: small versions of the presets and a fixed number of training steps (reproducible)."""
 
     frames_per_session: int
     recording_frames: int
-    budget_minutes: float
+    train_steps: int
     image_res: int
     train_points: int
     predict_points: int
@@ -76,8 +79,8 @@ class DemoPlan:
 
 def demo_plan(quick: bool) -> DemoPlan:
     if quick:
-        return DemoPlan(16, 12, 0.35, 32, 512, 4096, (1024, 4096))
-    return DemoPlan(100, 60, 4.0, 32, 1024, 10_000, (2500, 10_000, 40_000))
+        return DemoPlan(8, 12, 12, 32, 512, 4096, (1024, 4096))
+    return DemoPlan(60, 60, 400, 32, 1024, 10_000, (2500, 10_000, 40_000))
 
 
 @dataclass(frozen=True)
@@ -124,25 +127,25 @@ class _Demo:
     def path(self, *parts: str) -> Path:
         return self.folder.joinpath(*parts)
 
-    def config(self, name: str) -> SimulationConfig:
-        preset = get_preset(DATASETS[name])
+    def config(self, preset_name: str) -> SimulationConfig:
+        preset = get_preset(preset_name)
         return preset.config(min(1.0, self.plan.frames_per_session / preset.frames_per_session))
 
     # -- 1 and 2: data ----------------------------------------------------------------------
 
     def simulate_datasets(self) -> dict[str, Path]:
-        self.echo("[1] simulate small versions of the toy-v1 and balloon-v1 presets, and record captures of them")
+        self.echo("[1] simulate small versions of the toy-v2 and balloon-v2 presets, and record v1 captures")
         datasets = {name: self.path(f"{name}.h5") for name in DATASETS}
         recordings = [self.path(name) for name in RECORDINGS]
         if not self.stages.finished("simulate", [*datasets.values(), *recordings]):
             for name, path in datasets.items():
-                config = self.config(name)
+                config = self.config(DATASETS[name])
                 simulate(
                     config, path, "hdf5", overwrite=True, progress=self.progress(f"simulate {name}", config.frames)
                 )
                 self.echo(f"    {path}: {config.frames} {name} frames, {config.sessions} sessions ({DATASETS[name]})")
             for recording, (name, fmt) in RECORDINGS.items():
-                config = replace(self.config(name), frames=self.plan.recording_frames, sessions=2)
+                config = replace(self.config(RECORDED_PRESETS[name]), frames=self.plan.recording_frames, sessions=2)
                 simulate(config, self.path(recording), fmt, overwrite=True)  # type: ignore[arg-type]
                 self.echo(f"    {self.path(recording)}/: {config.frames} {name} frames recorded as {fmt}")
             self.stages.mark("simulate")
@@ -204,7 +207,7 @@ class _Demo:
         from softprop_data.baselines import run_baseline
         from softprop_data.models import TrainConfig, predict, train
 
-        self.echo(f"[4] knn and rest baselines; deepsoro trained for {self.plan.budget_minutes:g} min on the CPU")
+        self.echo(f"[4] knn and rest baselines; deepsoro trained for {self.plan.train_steps} steps on the CPU")
         submissions = {name: {method: self.path(f"{name}-{method}.h5") for method in METHODS} for name in datasets}
         submissions["toy-random"] = {"knn": self.path("toy-random-knn.h5")}
         if self.stages.finished("predict", [path for group in submissions.values() for path in group.values()]):
@@ -216,17 +219,16 @@ class _Demo:
             run_dir = self.path(f"{name}-deepsoro-run")
             shutil.rmtree(run_dir, ignore_errors=True)
             config = TrainConfig(
-                epochs=1000,
+                steps=self.plan.train_steps,
+                eval_every=max(1, self.plan.train_steps // 4),
                 image_size=(self.plan.image_res, self.plan.image_res),
                 points=self.plan.train_points,
-                budget_minutes=self.plan.budget_minutes,
             )
             run = train(dataset, splits[name], run_dir, config, progress=self._loss_progress(name))
-            steps = sum(record["steps"] for record in run["history"])
-            self.echo(
-                f"    {name} deepsoro: {len(run['history'])} epochs, {steps} steps, "
-                f"{run['parameters']['total']:,} weights"
-            )
+            best = run["best"]
+            where = "" if best is None else f", best val loss {best['val_loss']:.4f}"
+            steps = run.get("step", self.plan.train_steps)
+            self.echo(f"    {name} deepsoro: {steps} steps{where}, {run['parameters']['total']:,} weights")
             predict(
                 run_dir,
                 dataset,

@@ -57,6 +57,7 @@ __all__ = [
     "clean_view",
     "crop_mask",
     "downsample",
+    "jump_edge_mask",
     "outlier_mask",
     "pixel_classes",
 ]
@@ -137,6 +138,27 @@ def crop_mask(
         moved = points if T_box_points is None else points @ T_box_points[:3, :3].T + T_box_points[:3, 3]
         inside &= np.all((moved >= box[0]) & (moved <= box[1]), axis=1)
     return inside
+
+
+def jump_edge_mask(camera_z: FloatArray, jump_mm: float, relative: float = 0.0) -> BoolArray:
+    """(H, W) True on returns lying more than max(``jump_mm``, ``relative`` * z) behind one of their 8 neighbours.
+
+    ``camera_z`` (H, W) mm, 0 or not finite where there is no return. Such a return is a mixed
+    ("flying") pixel, on its way from a near surface to a far one, or the far surface's first
+    pixel beside a near one: both are dropped, the near surface's own edge is kept. Points of a
+    surface seen obliquely differ from their neighbours by far less than the threshold.
+    """
+    z = np.asarray(camera_z, dtype=np.float64)
+    returns = np.isfinite(z) & (z > 0)
+    near = np.where(returns, z, np.inf)
+    padded = np.pad(near, 1, mode="constant", constant_values=np.inf)
+    height, width = z.shape
+    nearest = np.full(z.shape, np.inf)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if dr or dc:
+                nearest = np.minimum(nearest, padded[1 + dr : 1 + dr + height, 1 + dc : 1 + dc + width])
+    return np.asarray(returns & (z - nearest > np.maximum(jump_mm, relative * z)))
 
 
 def outlier_mask(points: FloatArray, neighbours: int = 20, std_ratio: float = 2.0) -> BoolArray:

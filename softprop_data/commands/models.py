@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
+from click.core import ParameterSource
 
 from softprop_data.commands.common import (
     INPUT_FILE,
@@ -33,6 +34,7 @@ Command = TypeVar("Command", bound=Callable[..., Any])
 
 _RUN = click.Path(exists=True, file_okay=False, path_type=Path)
 _FOLDER = click.Path(file_okay=False, path_type=Path)
+_STEPS = click.IntRange(min=1)
 
 
 def _int_list(value: str, option: str) -> list[int]:
@@ -67,7 +69,7 @@ def _training_options(function: Command) -> Command:
             "budget_minutes",
             type=click.FloatRange(min=0, min_open=True),
             default=None,
-            help="Stop training after this many minutes (per run).",
+            help="Stop after this many minutes (per run); not reproducible: stops on the clock.",
         ),
         count_option("--batch-size", default=16, help="Frames per training step."),
         click.option(
@@ -107,11 +109,10 @@ def _loss_bar() -> Callable[[Progress], None]:
     bar = tqdm(desc="train", unit="step", disable=None, leave=False, dynamic_ncols=True)
 
     def update(state: Progress) -> None:
-        if state.step == 1:
-            bar.reset(total=state.steps)
-            bar.set_description(f"epoch {state.epoch}/{state.epochs}")
-        bar.update(1)
-        bar.set_postfix(loss=f"{state.loss:.4f}")
+        bar.total = state.steps
+        bar.set_description(f"epoch {state.epoch}/{state.epochs}", refresh=False)
+        bar.set_postfix(loss=f"{state.loss:.4f}", refresh=False)
+        bar.update(state.step - bar.n)  # global steps: a resumed run starts part-way
 
     return update
 
@@ -124,32 +125,29 @@ def _loss_bar() -> Callable[[Progress], None]:
 @click.option("--image-res", type=click.IntRange(min=16), default=64, show_default=True, help="Square image side.")
 @count_option("--latent", default=512, help="Latent size K.")
 @_training_options
+@click.option("--steps", type=_STEPS, help="Optimizer steps in all, instead of --epochs (same seed, same weights).")
+@click.option("--eval-every", type=_STEPS, help="Validate every N steps, and at the end  [default: once per epoch].")
+@click.option("--checkpoint-every", type=_STEPS, help="Write last.pt every N steps too  [default: each validation].")
 @_device_option()
-@click.option("--resume", is_flag=True, help="Continue the run in OUTPUT from its last checkpoint.")
+@click.option("--resume", is_flag=True, help="Continue the run in OUTPUT exactly where last.pt left it.")
 @json_option("Print the run description as JSON.")
 def train(dataset: Path, split_path: Path, output: Path, resume: bool, as_json: bool, **values: Any) -> None:
     """Train a reference network on the split's train part (Adam, lr 1e-4, batch 16, as the paper).
 
-    Writes OUTPUT/run.json, last.pt and best.pt (plain state dicts); validates each epoch on
-    the split's val part when it has one.
+    Give --steps or --epochs (20; on --resume the run's own), not both. Writes OUTPUT/run.json, last.pt,
+    best.pt (lowest val loss, else train loss), curves.csv and curves.png. Ctrl-C saves last.pt, exits 130.
     """
+    from softprop_data.models.train import TrainingInterrupted, summary_lines
     from softprop_data.models.train import train as train_run
 
-    run = train_run(dataset, split_path, output, _train_config(**values), resume=resume, progress=_loss_bar())
-    if as_json:
-        print_json(run)
-        return
-    for record in run["history"]:
-        budget = ", budget reached" if record["stopped_by_budget"] else ""
-        click.echo(
-            f"  epoch {record['epoch']:>3}: train {record['train_loss']:.4f}, val {record['val_loss']:.4f} "
-            f"({record['steps']} steps, {record['seconds']:.0f} s{budget})"
-        )
-    best = run["best"]
-    click.echo(
-        f"{output}: {run['model']['model']}, {run['parameters']['total']:,} weights "
-        f"(KNN would store {run['knn_stored_floats']:,} floats); best epoch {best['epoch'] if best else None}"
-    )
+    if click.get_current_context().get_parameter_source("epochs") is ParameterSource.DEFAULT:
+        values["epochs"] = None  # 20 epochs, or --steps, or on --resume the run's own (both: refused, exit 2)
+    try:
+        run = train_run(dataset, split_path, output, _train_config(**values), resume=resume, progress=_loss_bar())
+    except TrainingInterrupted as stopped:
+        click.echo(str(stopped), err=True)
+        click.get_current_context().exit(130)
+    print_json(run) if as_json else click.echo("\n".join(summary_lines(run, output)))
 
 
 @click.command()

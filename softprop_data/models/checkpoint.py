@@ -1,10 +1,11 @@
 """Run folders: the network's config as JSON, its weights as a plain state dict.
 
 A run folder holds ``run.json`` (model and training config, the dataset's fingerprint and
-normalisation, the split's sha256, the part trained on, and the per-epoch history),
-``training_frames.json`` (the uids of the frames trained on, which run.json names, so that
-``predict`` refuses to score them), ``last.pt`` (model, optimiser and epoch, to resume) and
-``best.pt`` (the model with the lowest validation loss). ``run.json`` is read through
+normalisation, the split's sha256, the part trained on, the softprop-data version, and one history
+row per evaluation), ``training_frames.json`` (the uids of the frames trained on, which run.json
+names, so that ``predict`` refuses to score them), ``last.pt`` (model, optimiser, global step,
+random states and the history, to resume exactly: ``LAST_FORMAT``), ``best.pt`` (the model with the
+lowest validation loss) and the learning curves (``curves.py``). ``run.json`` is read through
 ``softprop_data.textio`` (size-limited, regular files only) and every field is held to its range
 (``run_checks``) before anything is built from it.
 Checkpoints are read with ``torch.load(weights_only=True)``: only tensors and plain
@@ -28,10 +29,13 @@ from softprop_data.models.run_checks import check_run
 from softprop_data.textio import dumps_strict, load_json, parse_json_text, read_text
 
 __all__ = [
+    "LAST_FORMAT",
     "RUN_FILE",
     "TRAINING_FRAMES_FILE",
     "BestEpoch",
+    "BestStep",
     "EpochRecord",
+    "EvalRecord",
     "LoadedRun",
     "ParameterCounts",
     "RunDescription",
@@ -48,16 +52,18 @@ __all__ = [
 
 RUN_FILE = "run.json"
 RUN_SCHEMA = "softprop-run"
-RUN_VERSION = "1.0.0"
+RUN_VERSION = "1.1.0"  # 1.1: history rows by step, version, selection; 1.0 runs still read
 RUN_LIMIT_BYTES = 64 * 1024 * 1024  # far beyond the history of a million epochs
 TRAINING_FRAMES_FILE = "training_frames.json"
 TRAINING_FRAMES_SCHEMA = "softprop-training-frames"
 TRAINING_FRAMES_LIMIT_BYTES = 512 * 1024 * 1024  # some ten million frame uids
+LAST_FORMAT = 2  # last.pt: 2 holds the step, random states and history (1, epochs only, cannot resume)
 _FRAME_UID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}/[0-9]{6,12}")
 
 
 class EpochRecord(TypedDict):
-    """One epoch of training; without a val part the training loss stands in for ``val_loss``."""
+    """One evaluation (in runs before 1.1, one epoch); without a val part the training loss stands in
+    for ``val_loss``. ``train_loss``, ``steps`` and ``seconds`` cover the steps since the previous row."""
 
     epoch: int
     train_loss: float
@@ -68,10 +74,21 @@ class EpochRecord(TypedDict):
     val_chamfer_mm: float | None  # the val part's loss in mm; None without a val part
 
 
+class EvalRecord(EpochRecord):
+    """A history row of a run trained by steps: ``step`` is the global optimizer step evaluated at,
+    ``epoch`` the epoch it lies in."""
+
+    step: int
+
+
 class BestEpoch(TypedDict):
     epoch: int
     val_loss: float
     val_chamfer_mm: float | None
+
+
+class BestStep(BestEpoch):
+    step: int
 
 
 class ParameterCounts(TypedDict):
@@ -117,6 +134,11 @@ class RunDescription(_RunKeys, total=False):
     knn_stored_floats: int  # what the KNN baseline would store for the same train part
     method: str  # a name for submissions other than the model's
     training: TrainingRecord  # absent in runs written before it was recorded
+    softprop_data_version: str  # the package that trained it; --resume refuses another (absent before 1.1)
+    step: int  # optimizer steps done, as in last.pt
+    steps_per_epoch: int
+    selection: str  # "val": best.pt by the val part's loss; "train": no val part, by the training loss
+    environments: list[dict[str, Any]]  # from_step, torch version, threads, device: what a bit-exact rerun needs
 
 
 def write_run(folder: Path, run: RunDescription) -> None:

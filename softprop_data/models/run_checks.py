@@ -35,7 +35,9 @@ RANGES: dict[str, Range] = {
     "channels": Range(3, 192),  # 3 per internal camera, 1 to 64 cameras
     "points": Range(1, 1_000_000),  # training points per view
     "batch_size": Range(1, 4096),
-    "epochs": Range(1, 1_000_000),
+    "epochs": Range(1, 1_000_000),  # or null when steps decide
+    "steps": Range(1, 10**9),  # train.steps, eval_every, checkpoint_every; or null
+    "step": Range(0, 10**9),  # steps done (run.step, history rows, best.step)
     "workers": Range(0, 256),
     "seed": Range(-(2**63), 2**63 - 1),
     "learning_rate": Range(0, 10, integer=False),  # exclusive of 0
@@ -140,9 +142,12 @@ def _check_train(train: Any, where: str) -> None:
     """The training options, as ``--resume`` reads them back (absent ones take their defaults)."""
     fields = _Fields(train, where, "train")
     present = set(fields.document)
-    for name in ("latent", "points", "batch_size", "epochs", "workers", "seed", "learning_rate"):
+    for name in ("latent", "points", "batch_size", "workers", "seed", "learning_rate"):
         if name in present:
             fields.number(name)
+    fields.number("epochs", optional=True)
+    for name in ("steps", "eval_every", "checkpoint_every"):
+        fields.number(name, "steps", optional=True)
     fields.number("budget_minutes", optional=True)
     if "image_size" in present:
         fields.image_size()
@@ -180,9 +185,21 @@ def _check_record(run: Mapping[str, Any], where: str) -> None:
         raise fields.wrong("history", "is not a list of at most 1,000,000 epoch records")
     if any(not isinstance(record, dict) for record in history):
         raise fields.wrong("history", "holds an entry that is not an epoch record")
+    for record in history:
+        _Fields(record, where, "history[]").number("step", optional=True)
     best = run.get("best")
     if best is not None:
         _Fields(best, where, "best").number("epoch", "epochs")
+        _Fields(best, where, "best").number("step", optional=True)
+    fields.number("step", optional=True)
+    fields.number("steps_per_epoch", "steps", optional=True)
+    if "selection" in run:
+        fields.text("selection", choices=("val", "train"))
+    if "softprop_data_version" in run:
+        fields.text("softprop_data_version")
+    environments = run.get("environments", [])
+    if not isinstance(environments, list) or not all(isinstance(entry, dict) for entry in environments):
+        raise fields.wrong("environments", "is not a list of objects")
     counts = _Fields(fields.get("parameters"), where, "parameters")
     for name in ("total", "encoder", "decoder_per_view"):
         counts.number(name, "count")

@@ -425,17 +425,6 @@ def _render_external_v2(
     return _capture(scene, rays, *measured, curated=True)
 
 
-def _without_outliers(
-    points: npt.NDArray[np.float32], colors: npt.NDArray[np.uint8]
-) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8]]:
-    """The cloud a curator keeps (v2): the converter's statistical outlier removal, which takes the flying pixels
-    that left the surface (docs/converting.md, step 4); the depth image keeps them."""
-    from softprop_data.capture.cleaning import outlier_mask
-
-    keep = ~outlier_mask(points)
-    return points[keep], colors[keep]
-
-
 def _capture(
     scene: FrameScene,
     rays: tuple[FloatArray, FloatArray],
@@ -454,31 +443,39 @@ def _capture(
     """What both Kinect models make of a shaded, measured view (flat per-pixel arrays): colour noise, the body's
     points from its valid depth pixels (at most ``max_points``), and the pixel classes when asked for.
 
-    ``curated`` (v2) makes the cloud a curator's: the tag plates left out (rigid boards, masked by their detected
-    pose; their pixels are OCCLUDER) and the flying pixels that left the surface removed as outliers."""
+    ``curated`` (v2) makes the cloud a curator's (``simulate.curation``): the tag plates left out (rigid boards,
+    masked by their detected pose; their pixels are OCCLUDER), mixed pixels at depth edges and outliers dropped.
+    Body pixels without a point in the cloud (dropped so, or with no return: the projector's shadow, grazing
+    angles, dropouts) are UNKNOWN: nothing was measured there, so nothing can be scored there."""
     width, height = resolution
     color += rng.standard_normal((len(color), 1), dtype=np.float32) * np.float32(2.0)
     color_image = np.clip(color, 0.0, 255.0, out=color).astype(np.uint8)
-    visible = ((geometry == 0) | ((geometry == scene.tag_geometry) & (not curated))) & valid
+    seen = ((geometry == 0) | ((geometry == scene.tag_geometry) & (not curated))) & valid
     columns, rows = _pixel_grid(width, height)
-    z = depth.astype(np.float64)[visible]
+    z = depth.astype(np.float64)
     camera_points = np.column_stack(
         [
-            (columns[visible] - intrinsics[0, 2]) / intrinsics[0, 0] * z,
-            (rows[visible] - intrinsics[1, 2]) / intrinsics[1, 1] * z,
+            (columns - intrinsics[0, 2]) / intrinsics[0, 0] * z,
+            (rows - intrinsics[1, 2]) / intrinsics[1, 1] * z,
             z,
         ]
     )
-    points_body = transform_points(body_view, camera_points).astype(np.float32)
-    point_colors = color_image[visible]
+    visible = seen
     if curated:
-        points_body, point_colors = _without_outliers(points_body, point_colors)
+        from softprop_data.simulate.curation import curated_pixels  # cv2 and the k-d tree: only for v2 views
+
+        visible = curated_pixels(depth.reshape(height, width), seen, camera_points[seen])
+    points_body = transform_points(body_view, camera_points[visible]).astype(np.float32)
+    point_colors = color_image[visible]
     if len(points_body) > max_points:
         keep = np.sort(rng.choice(len(points_body), size=max_points, replace=False))
         points_body, point_colors = points_body[keep], point_colors[keep]
     pixel_class = None
     if with_classes:
-        pixel_class = _pixel_classes(scene, geometry, *rays, tags_occlude=curated).reshape(height, width)
+        classes = _pixel_classes(scene, geometry, *rays, tags_occlude=curated)
+        if curated:
+            classes[~visible & (classes == PixelClass.BODY)] = PixelClass.UNKNOWN
+        pixel_class = classes.reshape(height, width)
     return ExternalRender(
         depth=depth.reshape(height, width),
         color=color_image.reshape(height, width, 3),

@@ -17,6 +17,7 @@ from softprop_data.capture.cleaning import (
     clean_view,
     crop_mask,
     downsample,
+    jump_edge_mask,
     outlier_mask,
     pixel_classes,
 )
@@ -334,3 +335,36 @@ def test_converted_pixel_classes_agree_with_the_simulator_ray_cast() -> None:
     assert hidden > 1000
     assert found / hidden > 0.95, f"{found / hidden:.4f} of the hands' pixels in front of the body are occluders"
     assert body_agrees / body > 0.99, f"{body_agrees / body:.4f} of converted body pixels are the body"
+
+
+def _jump_edges_by_loops(z: np.ndarray, jump_mm: float, relative: float) -> np.ndarray:
+    height, width = z.shape
+    out = np.zeros(z.shape, dtype=bool)
+    for r in range(height):
+        for c in range(width):
+            if not z[r, c] > 0:
+                continue
+            for dr in (-1, 0, 1):
+                for dc in (-1, 0, 1):
+                    rr, cc = r + dr, c + dc
+                    if (dr or dc) and 0 <= rr < height and 0 <= cc < width and z[rr, cc] > 0:
+                        out[r, c] |= z[r, c] - z[rr, cc] > max(jump_mm, relative * z[r, c])
+    return out
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_jump_edge_mask_marks_returns_behind_a_neighbour_like_a_pixel_by_pixel_reference(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    z = rng.choice([0.0, 700.0, 705.0, 760.0, 1500.0], size=(17, 23)) + rng.normal(0.0, 3.0, (17, 23))
+    z[z < 100] = 0.0
+    np.testing.assert_array_equal(jump_edge_mask(z, 12.0, 0.01), _jump_edges_by_loops(z, 12.0, 0.01))
+
+
+def test_the_jump_edge_mask_keeps_the_near_edge_and_a_slanted_surface() -> None:
+    slanted = np.tile(700.0 + 8.0 * np.arange(20.0), (10, 1))  # 8 mm per pixel, below the 12 mm threshold
+    assert not jump_edge_mask(slanted, 12.0).any()
+    step = np.full((10, 20), 1500.0)
+    step[:, :10] = 700.0
+    step[:, 10] = 1100.0  # a mixed pixel between the two surfaces
+    marked = jump_edge_mask(step, 12.0)
+    assert marked[:, 10].all() and marked[:, 11].all() and not marked[:, :10].any() and not marked[:, 12:].any()

@@ -66,6 +66,29 @@ def test_training_records_every_epoch_and_keeps_the_best(tiny: dict[str, Any]) -
     assert (tiny["run_dir"] / "best.pt").exists() and (tiny["run_dir"] / "last.pt").exists()
 
 
+def test_without_a_val_part_best_pt_falls_back_to_the_training_loss_and_says_so(tiny: dict[str, Any]) -> None:
+    run = tiny["run"]
+    assert run["selection"] == "train" and run["training"]["val_part"] is None
+    assert all(record["val_loss"] == record["train_loss"] for record in run["history"])
+    rows = (tiny["run_dir"] / "curves.csv").read_text().splitlines()[1:]
+    assert len(rows) == TINY.epochs and all(row.split(",")[3] == "" for row in rows)  # no val column to draw
+
+
+def test_a_run_written_before_steps_still_reads_but_is_not_resumed(tiny: dict[str, Any], tmp_path: Path) -> None:
+    run_dir = copy_run(tiny, tmp_path / "old")
+    document = json.loads((run_dir / "run.json").read_text())
+    for key in ("softprop_data_version", "step", "steps_per_epoch", "selection", "environments"):
+        document.pop(key)
+    document["schema_version"] = "1.0.0"
+    document["history"] = [{key: value for key, value in row.items() if key != "step"} for row in document["history"]]
+    document["best"].pop("step")
+    (run_dir / "run.json").write_text(json.dumps(document))
+    run = load_network(run_dir).run
+    assert run["history"][0]["epoch"] == 1 and "step" not in run["history"][0]
+    with pytest.raises(ModelError, match="records no version"):
+        train(tiny["dataset"], tiny["split"], run_dir, TINY, resume=True)
+
+
 def test_a_checkpoint_round_trip_gives_the_same_network(tiny: dict[str, Any]) -> None:
     network, run, _ = load_network(tiny["run_dir"], "last")
     saved = torch.load(tiny["run_dir"] / "last.pt", weights_only=True)["model"]
@@ -81,7 +104,7 @@ def test_resume_continues_from_the_last_epoch(tiny: dict[str, Any], tmp_path: Pa
     assert [record["epoch"] for record in resumed["history"]] == [1, 2]
     with pytest.raises(ModelError, match="already holds a run"):
         train(tiny["dataset"], tiny["split"], run_dir, TINY)
-    with pytest.raises(ModelError, match="only --epochs"):
+    with pytest.raises(ModelError, match="only --epochs, --steps"):
         train(tiny["dataset"], tiny["split"], run_dir, TrainConfig(**{**TINY.__dict__, "latent": 64}), resume=True)
 
 
@@ -131,6 +154,7 @@ def test_the_commands_train_predict_and_bench(tiny: dict[str, Any], tmp_path: Pa
     trained = runner.invoke(main, ["train", dataset, "--split", split, "-o", str(run_dir), *args])
     assert trained.exit_code == 0, trained.output
     assert "weights" in trained.output and "KNN would store" in trained.output
+    assert "best.pt at step 2 (lowest train loss: the split has no val part)" in trained.output
     submission = tmp_path / "pred.h5"
     predicted = runner.invoke(
         main, ["predict", str(run_dir), dataset, "--split", split, "-o", str(submission), "--points", "64", "--json"]

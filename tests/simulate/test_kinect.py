@@ -75,10 +75,13 @@ def test_v2_clouds_keep_no_flying_pixel_that_left_the_surface_though_the_depth_i
     raw = render_external(
         scene, (200, 180, 160), intrinsics, resolution, np.eye(4), rng, KinectNoise(), 10**6, True, kinect
     )
-    mixed = (raw.depth > 950) & (raw.depth < 1450) & (raw.pixel_class == PixelClass.BODY)
+    mixed = (raw.depth > 950) & (raw.depth < 1450) & (raw.pixel_class != PixelClass.BACKGROUND)
     assert mixed.sum() >= 30  # box pixels whose depth flew far behind the box
     assert raw.points_body[:, 2].max() < 950.0  # none of them in its cloud
-    assert len(raw.points_body) > 0.9 * raw.visibility.sum()  # the face's own points stay
+    assert np.all(raw.pixel_class[mixed] == PixelClass.UNKNOWN)  # nothing was measured there
+    face = (raw.depth > 0) & (raw.depth < 720)
+    assert np.sum(raw.points_body[:, 2] < 720) > 0.85 * face.sum()  # the face's own points stay, but for its rim
+    assert np.array_equal(raw.visibility, raw.pixel_class == PixelClass.BODY)
 
 
 def _tagged_box(kinect: KinectModel | None) -> Any:

@@ -176,3 +176,25 @@ def test_split_preset_refuses_a_dataset_of_another_body(small_balloon: Path, tmp
     assert result.exit_code == 1
     assert "balloon" in result.output and "toy-v1" in result.output
     assert not (tmp_path / "s.json").exists()
+
+
+PUBLISHED = Path(__file__).resolve().parents[2] / "leaderboard" / "presets"
+
+
+@pytest.mark.parametrize("name", ["toy-v2", "balloon-v2", "finger-v2"])
+def test_each_published_v2_split_pins_its_fingerprint_holds_the_official_parts_and_meets_the_leakage_goal(
+    name: str,
+) -> None:
+    preset = PRESETS[name]
+    manifest = read_manifest(PUBLISHED / f"{name}.split.json")
+    assert manifest.dataset_fingerprint == (PUBLISHED / f"{name}.fingerprint").read_text().strip()
+    sessions = {part.name: sorted({uid.split("/")[0] for uid in part.frame_uids}) for part in manifest.parts}
+    assert sessions == {
+        "train": ["s01", "s02", "s03", "s04"],
+        "val": list(preset.val_sessions),
+        "test": list(preset.test_sessions),
+    }
+    assert sum(len(part.frame_uids) for part in manifest.parts) == preset.frames
+    leakage = manifest.leakage
+    assert leakage is not None and leakage.near_duplicate_fraction <= 0.10
+    assert leakage.shape_near_duplicate_fraction is not None and leakage.shape_near_duplicate_fraction <= 0.10
