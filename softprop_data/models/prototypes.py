@@ -1,7 +1,11 @@
 """Prototype point sets g that the decoders fold into shapes, in normalised units, any size.
 
 - ``grid``: the paper's planar grid in [-1, 1]^2 (z = 0); 100 x 100 at 10,000 points.
-- ``half-cylinder``: the official code's half cylinder, angle in [0, pi] by height in [-1, 1].
+- ``half-cylinder``: the official DeepSoRo code's half cylinder (``prototype_half_cylinder`` in
+  its ``model.py``): radius 0.25 about the y axis, height y in [-0.5, 0.5], the half on the -z side
+  (x = 0.25 cos t, z = 0.25 sin t, t in [-pi, 0]); 100 heights by 100 angles at 10,000 points.
+  The official code spaces both by 1/100 from one end and stops one step short of the other
+  (t to -0.99 pi, y to 0.49); here both ends are included, as in ``grid``.
 - ``body``: the dataset's ``/body`` prototype (normalised with the file's normalisation): its
   rest mesh sampled by area when it has faces, else its points, resampled to the size asked.
 """
@@ -16,7 +20,7 @@ import numpy.typing as npt
 
 from softprop_data.records.dataset import Body, Normalization
 
-__all__ = ["PROTOTYPES", "PrototypeName", "make_prototype"]
+__all__ = ["HALF_CYLINDER_HEIGHT", "HALF_CYLINDER_RADIUS", "PROTOTYPES", "PrototypeName", "make_prototype"]
 
 PrototypeName = Literal["grid", "half-cylinder", "body"]
 PROTOTYPES: tuple[PrototypeName, ...] = ("grid", "half-cylinder", "body")
@@ -40,10 +44,17 @@ def grid(count: int) -> Points:
     return _spread(np.stack([u, v, np.zeros_like(u)], axis=1), count)
 
 
+HALF_CYLINDER_RADIUS = 0.25
+HALF_CYLINDER_HEIGHT = (-0.5, 0.5)
+
+
 def half_cylinder(count: int) -> Points:
-    u, v = _lattice(count)
-    angle = (u + 1.0) * (math.pi / 2.0)
-    return _spread(np.stack([np.cos(angle), np.sin(angle), v], axis=1), count)
+    height, around = _lattice(count)  # the angle varies fastest, as in the official code
+    angle = -(around + 1.0) * (math.pi / 2.0)  # [-pi, 0]
+    low, high = HALF_CYLINDER_HEIGHT
+    y = low + (height + 1.0) * ((high - low) / 2.0)
+    x, z = HALF_CYLINDER_RADIUS * np.cos(angle), HALF_CYLINDER_RADIUS * np.sin(angle)
+    return _spread(np.stack([x, y, z], axis=1), count)
 
 
 def _mesh_samples(vertices: npt.NDArray[np.floating[Any]], faces: npt.NDArray[np.int64], count: int) -> Points:

@@ -81,10 +81,7 @@ def test_the_paper_grid_is_100_by_100_in_the_unit_square() -> None:
     assert len(np.unique(grid[:, 0])) == 100 and grid[:, :2].min() == -1 and grid[:, :2].max() == 1
 
 
-def test_the_half_cylinder_has_unit_radius_and_the_body_prototype_is_normalised() -> None:
-    cylinder = make_prototype("half-cylinder", 900)
-    np.testing.assert_allclose(np.hypot(cylinder[:, 0], cylinder[:, 1]), 1.0, rtol=1e-6)
-    assert cylinder[:, 1].min() >= -1e-6
+def test_the_body_prototype_is_normalised() -> None:  # the half cylinder: test_prototypes.py
     vertices = np.array([[0, 0, 0], [10, 0, 0], [0, 10, 0]], dtype=np.float32) + 100
     body = Body("tri", 10.0, vertices, rest_shape=vertices, rest_faces=np.array([[0, 1, 2]]))
     sampled = make_prototype("body", 500, body, Normalization(np.full(3, 100.0), 10.0))
