@@ -6,6 +6,14 @@ survive fork, and an open handle blocks a later writer's lock). Items hold the i
 stacked as channels (3 x cameras, in the dataset's camera order) at a configured resolution, and
 one normalised cloud per external view with presence flags and lengths. Point sampling is drawn
 from (seed + epoch, frame uid, view) alone, so workers and repeated epochs agree.
+
+Each process keeps what it has read in RAM (``cache_bytes``, 1 GiB by default; 0 turns it off):
+a frame's images as uint8 planes already resized, and its stored clouds, so later epochs read
+nothing from the file and decode nothing. Items are the same bit for bit with or without it:
+sampling, normalisation and the conversion to float happen on every read. A frame costs
+3 x cameras x width x height bytes of images plus 12 bytes a stored point per view: at 32x32,
+toy-v2's 1,000 training frames (6 cameras, 4,096 points) hold 68 MB, toy-v1's 5,250 (5 cameras)
+339 MB. Each DataLoader worker keeps its own cache of the frames it served.
 """
 
 from __future__ import annotations
@@ -14,7 +22,7 @@ import hashlib
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -25,9 +33,12 @@ from softprop_data.format.reader import SoftPropDataset, open_dataset
 from softprop_data.models.errors import ModelError
 from softprop_data.splits import SplitError, check_manifest, cited_fingerprint, read_manifest
 
-__all__ = ["FrameDataError", "FrameDataset", "collate_frames", "denormalize", "make_loader"]
+__all__ = ["DEFAULT_CACHE_BYTES", "FrameDataError", "FrameDataset", "collate_frames", "denormalize", "make_loader"]
 
 Points = TypeVar("Points", npt.NDArray[Any], torch.Tensor)
+
+DEFAULT_CACHE_BYTES = 1 << 30
+"""How much of what it reads a ``FrameDataset`` keeps in RAM per process, unless told otherwise."""
 
 
 class FrameDataError(ModelError):
@@ -57,6 +68,13 @@ def sample_rows(count: int, wanted: int, seed: int) -> npt.NDArray[np.int64]:
     return rng.permutation(np.concatenate([np.arange(count), extra])).astype(np.int64)
 
 
+class _Stored(NamedTuple):
+    """One frame as read from the file: resized uint8 image planes and the stored clouds (None: absent)."""
+
+    planes: npt.NDArray[np.uint8]
+    clouds: tuple[npt.NDArray[np.float32] | None, ...]
+
+
 class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
     """The frames ``frame_uids`` of the softprop file ``path``, as tensors (see ``__getitem__``)."""
 
@@ -70,9 +88,12 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
         seed: int = 0,
         normalize: bool = True,
         clouds: bool = True,
+        cache_bytes: int = DEFAULT_CACHE_BYTES,
     ) -> None:
         if points_per_view is not None and points_per_view < 1:
             raise FrameDataError(f"points_per_view {points_per_view} must be positive, or None for every point")
+        if cache_bytes < 0:
+            raise FrameDataError(f"cache_bytes {cache_bytes} must be 0 (no cache) or more")
         self.path = Path(path)
         self.frame_uids = [str(uid) for uid in frame_uids]
         self.image_size = _image_size(image_size)  # (width, height)
@@ -92,6 +113,9 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
         self._epoch = torch.zeros(1, dtype=torch.int64).share_memory_()
         self._dataset: SoftPropDataset | None = None
         self._owner_pid = 0
+        self.cache_bytes = int(cache_bytes)
+        self._cache: dict[int, _Stored] = {}
+        self._cached_bytes = 0
 
     def _global_indices(self, dataset: SoftPropDataset) -> list[int]:
         indices = []
@@ -134,7 +158,17 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_dataset"] = None
+        state["_cache"], state["_cached_bytes"] = {}, 0  # a pickled copy fills its own cache
         return state
+
+    @property
+    def cached_bytes(self) -> int:
+        """The bytes this process's cache holds now (at most ``cache_bytes``)."""
+        return self._cached_bytes
+
+    def clear_cache(self) -> None:
+        """Forget every cached frame of this process."""
+        self._cache, self._cached_bytes = {}, 0
 
     def __enter__(self) -> FrameDataset:
         return self
@@ -157,17 +191,15 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
         ``frame_uid``; ``index`` (position in ``frame_uids``)."""
         if not 0 <= i < len(self):
             raise IndexError(f"{self.path}: item {i} out of range 0..{len(self) - 1}")
-        dataset, uid = self._reader(), self.frame_uids[i]
-        clouds = [
-            self._cloud(dataset.cloud(view, self._indices[i]) if self.read_clouds else None, uid, view)
-            for view in self.views
-        ]
+        uid = self.frame_uids[i]
+        stored = self._stored(i)
+        clouds = [self._cloud(points, uid, view) for points, view in zip(stored.clouds, self.views, strict=True)]
         width = self.points_per_view or max((len(cloud) for cloud in clouds), default=0)
         stacked = np.zeros((len(self.views), width, 3), dtype=np.float32)
         for row, cloud in enumerate(clouds):
             stacked[row, : len(cloud)] = cloud
         return {
-            "images": self._images(dataset, self._indices[i]),
+            "images": torch.from_numpy(stored.planes.astype(np.float32) / 255.0),
             "clouds": torch.from_numpy(stacked),
             "lengths": torch.tensor([len(cloud) for cloud in clouds], dtype=torch.int64),
             "present": torch.tensor([len(cloud) > 0 for cloud in clouds], dtype=torch.bool),
@@ -175,7 +207,25 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
             "index": i,
         }
 
-    def _images(self, dataset: SoftPropDataset, index: int) -> torch.Tensor:
+    def _stored(self, i: int) -> _Stored:
+        """Frame ``i`` as read: from the cache, else from the file (and then cached, while it fits)."""
+        cached = self._cache.get(i)
+        if cached is not None:
+            return cached
+        dataset, index = self._reader(), self._indices[i]
+        clouds = tuple(dataset.cloud(view, index) if self.read_clouds else None for view in self.views)
+        stored = _Stored(self._planes(dataset, index), clouds)
+        size = stored.planes.nbytes + sum(cloud.nbytes for cloud in clouds if cloud is not None)
+        if self._cached_bytes + size <= self.cache_bytes:
+            arrays: list[npt.NDArray[Any]] = [stored.planes, *(cloud for cloud in clouds if cloud is not None)]
+            for array in arrays:
+                array.flags.writeable = False  # shared by every later item of this frame
+            self._cache[i] = stored
+            self._cached_bytes += size
+        return stored
+
+    def _planes(self, dataset: SoftPropDataset, index: int) -> npt.NDArray[np.uint8]:
+        """The frame's images, resized, as (3 x cameras, H, W) uint8 planes in camera order."""
         import cv2
 
         width, height = self.image_size
@@ -186,7 +236,7 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
                 interpolation = cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR
                 image = np.asarray(cv2.resize(image, (width, height), interpolation=interpolation), dtype=np.uint8)
             planes.append(np.transpose(image, (2, 0, 1)))
-        return torch.from_numpy(np.concatenate(planes).astype(np.float32) / 255.0)
+        return np.concatenate(planes)
 
     def _cloud(self, points: npt.NDArray[np.float32] | None, uid: str, view: str) -> npt.NDArray[np.float32]:
         if points is None:
@@ -202,10 +252,13 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
 def collate_frames(batch: list[dict[str, Any]]) -> dict[str, Any]:
     """Stack items into a batch; clouds are zero-padded to the batch's longest view (a no-op with
     ``points_per_view``). ``frame_uid`` becomes a list of str, ``index`` an int64 tensor."""
-    width = max(item["clouds"].shape[1] for item in batch)
-    clouds = torch.zeros((len(batch), batch[0]["clouds"].shape[0], width, 3), dtype=torch.float32)
-    for row, item in enumerate(batch):
-        clouds[row, :, : item["clouds"].shape[1]] = item["clouds"]
+    widths = {item["clouds"].shape[1] for item in batch}
+    if len(widths) == 1:  # every item sampled to points_per_view: nothing to pad, one stack (3 ms less a batch)
+        clouds = torch.stack([item["clouds"] for item in batch]).to(torch.float32)
+    else:
+        clouds = torch.zeros((len(batch), batch[0]["clouds"].shape[0], max(widths), 3), dtype=torch.float32)
+        for row, item in enumerate(batch):
+            clouds[row, :, : item["clouds"].shape[1]] = item["clouds"]
     return {
         "images": torch.stack([item["images"] for item in batch]),
         "clouds": clouds,

@@ -268,3 +268,111 @@ def test_an_images_only_dataset_reads_no_clouds_but_the_same_images(dataset_path
         item, reference = images_only[0], full[0]
     torch.testing.assert_close(item["images"], reference["images"])
     assert not item["present"].any() and int(item["lengths"].sum()) == 0 and bool(reference["present"].any())
+
+
+# -- the cache of decoded frames ------------------------------------------------------------------
+
+
+def every_item(dataset: FrameDataset, epochs: tuple[int, ...] = (0, 1)) -> list[dict[str, object]]:
+    items = []
+    for epoch in epochs:
+        dataset.set_epoch(epoch)
+        items += [dataset[i] for i in range(len(dataset))]
+    return items
+
+
+def assert_same_items(first: list[dict[str, object]], second: list[dict[str, object]]) -> None:
+    assert len(first) == len(second)
+    for one, other in zip(first, second, strict=True):
+        assert (one["frame_uid"], one["index"]) == (other["frame_uid"], other["index"])
+        for key in ("images", "clouds", "lengths", "present"):
+            assert one[key].dtype == other[key].dtype and torch.equal(one[key], other[key]), key  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"image_size": 4, "points_per_view": 8},
+        {"image_size": CAMERA_SIZE, "points_per_view": 40},
+        {"image_size": (16, 12), "points_per_view": None, "normalize": False},
+        {"clouds": False},
+    ],
+    ids=["shrunk", "stored-size-repeats", "every-point-mm", "images-only"],
+)
+def test_cached_items_are_the_uncached_items_bit_for_bit(dataset_path: Path, options: dict[str, object]) -> None:
+    uids = all_uids(dataset_path)
+    with FrameDataset(dataset_path, uids, cache_bytes=0, **options) as uncached:  # type: ignore[arg-type]
+        expected = every_item(uncached)
+        assert uncached.cached_bytes == 0
+    with FrameDataset(dataset_path, uids, **options) as cached:  # type: ignore[arg-type]
+        first, again = every_item(cached), every_item(cached)  # the first pass fills the cache, the second reads it
+        assert cached.cached_bytes > 0
+    assert_same_items(first, expected)
+    assert_same_items(again, expected)
+
+
+def test_a_cached_frame_is_served_without_the_file(dataset_path: Path, tmp_path: Path) -> None:
+    with FrameDataset(dataset_path, all_uids(dataset_path), image_size=4, points_per_view=8) as dataset:
+        expected = every_item(dataset)
+        dataset.close()
+        dataset_path.rename(tmp_path / "moved.h5")  # nothing left to read: every item must come from the cache
+        assert_same_items(every_item(dataset), expected)
+        dataset.clear_cache()
+        assert dataset.cached_bytes == 0
+        with pytest.raises(SoftPropError):
+            dataset[0]
+
+
+def test_items_do_not_share_memory_with_the_cache(dataset_path: Path) -> None:
+    with FrameDataset(dataset_path, all_uids(dataset_path), points_per_view=None, normalize=False) as dataset:
+        expected = dataset[2]
+        item = dataset[2]
+        for key in ("images", "clouds"):
+            item[key].add_(1.0)  # a training loop may write into its batch
+        assert_same_items([dataset[2]], [expected])
+
+
+def test_the_cache_holds_at_most_its_bytes_and_zero_turns_it_off(dataset_path: Path) -> None:
+    uids = all_uids(dataset_path)
+    with FrameDataset(dataset_path, uids, image_size=4, points_per_view=8) as full:
+        every_item(full, (0,))
+        per_frame = full.cached_bytes / len(uids)
+    with FrameDataset(dataset_path, uids, image_size=4, points_per_view=8, cache_bytes=int(2.5 * per_frame)) as part:
+        reference = every_item(part)
+        assert 0 < part.cached_bytes <= part.cache_bytes and len(part._cache) < len(uids)
+    with FrameDataset(dataset_path, uids, image_size=4, points_per_view=8, cache_bytes=0) as none:
+        assert_same_items(every_item(none), reference)
+        assert none.cached_bytes == 0 and not none._cache
+    with pytest.raises(SoftPropError, match="cache_bytes -1"):
+        FrameDataset(dataset_path, uids, cache_bytes=-1)
+
+
+def test_a_copy_for_a_worker_starts_with_an_empty_cache_and_yields_the_same_items(dataset_path: Path) -> None:
+    with FrameDataset(dataset_path, all_uids(dataset_path), image_size=4, points_per_view=8) as dataset:
+        expected = every_item(dataset)
+        copied = copy.deepcopy(dataset)
+        assert copied.cached_bytes == 0 and dataset.cached_bytes > 0
+        assert_same_items(every_item(copied), expected)
+        copied.close()
+
+
+def test_workers_with_warm_caches_yield_the_batches_of_an_uncached_process(dataset_path: Path) -> None:
+    uids = all_uids(dataset_path)
+    with FrameDataset(dataset_path, uids, image_size=4, points_per_view=8, cache_bytes=0) as uncached:
+        expected = [batches(uncached, 0, epoch) for epoch in (0, 1, 2)]
+    dataset = FrameDataset(dataset_path, uids, image_size=4, points_per_view=8)
+    loader = make_loader(dataset, batch_size=3, workers=2)
+    for epoch, want in zip((0, 1, 2), expected, strict=True):  # epochs 1 and 2 come from the workers' caches
+        dataset.set_epoch(epoch)
+        assert_same_batches(want, list(loader))
+
+
+def test_collating_items_of_one_width_is_the_padded_stack_bit_for_bit(dataset_path: Path) -> None:
+    with FrameDataset(dataset_path, all_uids(dataset_path), image_size=4, points_per_view=8) as dataset:
+        items = [dataset[i] for i in range(len(dataset))]
+    batch = collate_frames(items)
+    padded = torch.zeros((len(items), 2, 8, 3), dtype=torch.float32)
+    for row, item in enumerate(items):  # the general path: zero-padded rows
+        padded[row, :, : item["clouds"].shape[1]] = item["clouds"]
+    assert batch["clouds"].dtype == torch.float32 and torch.equal(batch["clouds"], padded)
+    assert torch.equal(batch["images"], torch.stack([item["images"] for item in items]))
