@@ -38,7 +38,6 @@ import contextlib
 import json
 import math
 import os
-import platform
 import shutil
 import statistics
 import sys
@@ -394,15 +393,9 @@ def end_to_end(dataset: Path, split: Path, short: int, long: int, memory_step: f
 
 def machine_state() -> dict[str, Any]:
     import torch
+    from run_all import cpu_model_and_cores  # benchmarks/ is the script's own folder, first on sys.path
 
-    model = platform.processor() or platform.machine()
-    cpuinfo = Path("/proc/cpuinfo")
-    if cpuinfo.exists():
-        for line in cpuinfo.read_text(encoding="utf-8", errors="replace").splitlines():
-            if line.lower().startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    model, cores = cpu_model_and_cores()
     load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
     return {
         "cpu": model,

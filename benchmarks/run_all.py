@@ -61,8 +61,8 @@ def quick_args(script: Path) -> tuple[str, ...] | None:
     return None
 
 
-def machine() -> str:
-    """CPU model, usable cores and today's date."""
+def cpu_model_and_cores() -> tuple[str, int | None]:
+    """The CPU's model name (from /proc/cpuinfo where there is one) and the cores this process may use."""
     model = platform.processor() or platform.machine()
     cpuinfo = Path("/proc/cpuinfo")
     if cpuinfo.exists():
@@ -71,6 +71,12 @@ def machine() -> str:
                 model = line.split(":", 1)[1].strip()
                 break
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return model, cores
+
+
+def machine() -> str:
+    """CPU model, usable cores and today's date."""
+    model, cores = cpu_model_and_cores()
     return f"{model}, {cores} cores, {date.today().isoformat()}"
 
 

@@ -452,11 +452,11 @@ def _capture(
     color_image = np.clip(color, 0.0, 255.0, out=color).astype(np.uint8)
     seen = ((geometry == 0) | ((geometry == scene.tag_geometry) & (not curated))) & valid
     columns, rows = _pixel_grid(width, height)
-    z = depth.astype(np.float64)
+    z = depth.astype(np.float64)[seen]  # back-projected only where the body was seen
     camera_points = np.column_stack(
         [
-            (columns - intrinsics[0, 2]) / intrinsics[0, 0] * z,
-            (rows - intrinsics[1, 2]) / intrinsics[1, 1] * z,
+            (columns[seen] - intrinsics[0, 2]) / intrinsics[0, 0] * z,
+            (rows[seen] - intrinsics[1, 2]) / intrinsics[1, 1] * z,
             z,
         ]
     )
@@ -464,8 +464,9 @@ def _capture(
     if curated:
         from softprop_data.simulate.curation import curated_pixels  # cv2 and the k-d tree: only for v2 views
 
-        visible = curated_pixels(depth.reshape(height, width), seen, camera_points[seen])
-    points_body = transform_points(body_view, camera_points[visible]).astype(np.float32)
+        visible = curated_pixels(depth.reshape(height, width), seen, camera_points)
+        camera_points = camera_points[visible[seen]]
+    points_body = transform_points(body_view, camera_points).astype(np.float32)
     point_colors = color_image[visible]
     if len(points_body) > max_points:
         keep = np.sort(rng.choice(len(points_body), size=max_points, replace=False))
