@@ -20,9 +20,15 @@ bits: docs/models.md, "Reproducibility"). A run folder already holding the same 
 Writes ``OUTPUT.csv`` (one row per run and evaluation: run, model, prototype, step, train_loss,
 val_loss, val_chamfer_mm; no wall times, so the same seed and steps give the same bytes on the same
 platform) and ``OUTPUT.png`` (train and val loss against steps, log scale, drawn with numpy and
-OpenCV from the CSV's numbers). Timings go to stdout.
+OpenCV from the CSV's numbers by ``softprop_data.models.curves.loss_panel``). Timings go to stdout.
 
     .venv/bin/python benchmarks/fig5_decoders.py [--steps 180] [--eval-every 10] [--output docs/images/fig5-decoders]
+
+To redraw ``OUTPUT.png`` from the ``OUTPUT.csv`` already written, training nothing (after a change
+to the drawing, say), add ``--replot``; the caption takes its steps from the CSV, and ``--scale``,
+``--seed`` and ``--threads`` from the command line (their defaults are those of the committed figure):
+
+    .venv/bin/python benchmarks/fig5_decoders.py --replot [--output docs/images/fig5-decoders]
 """
 
 from __future__ import annotations
@@ -30,7 +36,6 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import math
 import subprocess
 import sys
 import time
@@ -39,6 +44,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
+
+from softprop_data._atomic import atomic_destination
+from softprop_data.models.curves import loss_panel
 
 ROOT = Path(__file__).resolve().parent.parent
 PRESET = "balloon-v2"
@@ -55,9 +64,8 @@ LABELS = {
 }
 COLOURS = {"foldingnet-grid": (40, 39, 214), "deepsoro-grid": (180, 119, 31), "deepsoro-body": (44, 160, 44)}  # BGR
 
-_PANEL_W, _PANEL_H = 560, 420
-_LEFT, _RIGHT, _TOP, _BOTTOM = 70, 16, 40, 50
-_GRID, _INK = (225, 225, 225), (40, 40, 40)
+PANEL_SIZE = (560, 420)  # width, height of each panel
+_INK = (40, 40, 40)
 _FONT = 0  # cv2.FONT_HERSHEY_SIMPLEX
 
 
@@ -139,57 +147,17 @@ def read_series(text: str) -> dict[str, dict[str, list[tuple[float, float]]]]:
     return series
 
 
-def _log_ticks(low: float, high: float) -> list[float]:
-    decades = range(math.floor(low), math.ceil(high) + 1)
-    factors = range(1, 10) if high - low < 1 else (1, 2, 5) if high - low < 2 else (1,)
-    ticks = sorted(10.0**power * factor for power in decades for factor in factors)
-    return [tick for tick in ticks if low - 1e-9 <= math.log10(tick) <= high + 1e-9]
-
-
-def _panel(title: str, curves: dict[str, list[tuple[float, float]]]) -> np.ndarray:
-    import cv2
-
-    image = np.full((_PANEL_H, _PANEL_W, 3), 255, dtype=np.uint8)
-    values = [loss for points in curves.values() for _, loss in points if loss > 0]
-    low, high = (math.log10(min(values)), math.log10(max(values))) if values else (-1.0, 0.0)
-    if high - low < 0.3:
-        low, high = low - 0.15, high + 0.15
-    margin = 0.04 * (high - low)  # the curves clear the frame
-    low, high = low - margin, high + margin
-    span_x = max((step for points in curves.values() for step, _ in points), default=1.0) or 1.0
-    plot_w, plot_h = _PANEL_W - _LEFT - _RIGHT, _PANEL_H - _TOP - _BOTTOM
-
-    def point(step: float, loss: float) -> tuple[int, int]:
-        y = (math.log10(max(loss, 1e-30)) - low) / (high - low)
-        return round(_LEFT + plot_w * step / span_x), round(_TOP + plot_h * (1.0 - y))
-
-    for tick in _log_ticks(low, high):
-        _, y = point(0.0, tick)
-        cv2.line(image, (_LEFT, y), (_LEFT + plot_w, y), _GRID, 1)
-        cv2.putText(image, f"{tick:.3g}", (6, y + 4), _FONT, 0.4, _INK, 1, cv2.LINE_AA)
-    for index in range(6):
-        x = round(_LEFT + plot_w * index / 5)
-        cv2.line(image, (x, _TOP + plot_h), (x, _TOP + plot_h + 4), _INK, 1)
-        label = f"{span_x * index / 5:.0f}"
-        cv2.putText(image, label, (x - 4 * len(label), _TOP + plot_h + 18), _FONT, 0.4, _INK, 1, cv2.LINE_AA)
-    cv2.rectangle(image, (_LEFT, _TOP), (_LEFT + plot_w, _TOP + plot_h), _INK, 1)
-    for name, points in curves.items():
-        pixels = [point(step, loss) for step, loss in points]
-        if len(pixels) > 1:
-            cv2.polylines(image, [np.array(pixels, dtype=np.int32)], False, COLOURS[name], 2, cv2.LINE_AA)
-        for centre in pixels:
-            cv2.circle(image, centre, 2, COLOURS[name], -1, cv2.LINE_AA)
-    cv2.putText(image, title, (_LEFT, 24), _FONT, 0.5, _INK, 1, cv2.LINE_AA)
-    cv2.putText(image, "step", (_LEFT + plot_w // 2 - 14, _PANEL_H - 12), _FONT, 0.45, _INK, 1, cv2.LINE_AA)
+def _panel(title: str, curves: dict[str, list[tuple[float, float]]]) -> npt.NDArray[np.uint8]:
+    """One panel: each run's curve under its label and in its colour, in the order of RUNS."""
     names = [name for name in LABELS if name in curves]
-    x = _LEFT + plot_w - 256
-    cv2.rectangle(image, (x - 6, _TOP + 4), (_LEFT + plot_w - 4, _TOP + 10 + 18 * len(names)), (255, 255, 255), -1)
-    cv2.rectangle(image, (x - 6, _TOP + 4), (_LEFT + plot_w - 4, _TOP + 10 + 18 * len(names)), _GRID, 1)
-    for row, name in enumerate(names):
-        y = _TOP + 18 + 18 * row
-        cv2.line(image, (x, y - 4), (x + 24, y - 4), COLOURS[name], 2, cv2.LINE_AA)
-        cv2.putText(image, LABELS[name], (x + 30, y), _FONT, 0.42, _INK, 1, cv2.LINE_AA)
-    return image
+    return loss_panel(
+        {LABELS[name]: curves[name] for name in names},
+        {LABELS[name]: COLOURS[name] for name in names},
+        size=PANEL_SIZE,
+        title=title,
+        fine_ticks=True,
+        margin=0.04,
+    )
 
 
 def curves_png(text: str, caption: str) -> bytes:
@@ -213,7 +181,7 @@ def curves_png(text: str, caption: str) -> bytes:
     return bytes(encoded.tobytes())
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=180, help="optimizer steps per run (the same for all three)")
     parser.add_argument("--eval-every", type=int, default=10, help="validate every N steps")
@@ -223,11 +191,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--work", type=Path, default=ROOT / "build" / "fig5")
     parser.add_argument("--output", type=Path, default=ROOT / "docs" / "images" / "fig5-decoders")
     parser.add_argument("--only", nargs="*", choices=[name for name, _, _ in RUNS], help="train only these runs")
-    args = parser.parse_args(argv)
+    parser.add_argument("--replot", action="store_true", help="redraw OUTPUT.png from OUTPUT.csv, training nothing")
+    return parser.parse_args(argv)
 
+
+def train_all(args: argparse.Namespace) -> tuple[str, list[str]]:
+    """Train (or resume) the chosen runs; the CSV text and one timing line per run."""
     import torch
 
-    from softprop_data._atomic import atomic_destination
     from softprop_data.models.train import TrainConfig
 
     torch.set_num_threads(args.threads)
@@ -263,17 +234,44 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(line, flush=True)
         timings.append(line)
         done.append((name, model, prototype, run))
-    text = curves_csv(done)
-    caption = (
+    return curves_csv(done), timings
+
+
+def caption(args: argparse.Namespace, steps: int) -> str:
+    return (
         f"{PRESET} x{args.scale:g} (official split), 32x32 images, 1024 points, batch 16, Adam 1e-4, "
-        f"seed {args.seed}, {args.steps} steps each, CPU, {args.threads} threads"
+        f"seed {args.seed}, {steps} steps each, CPU, {args.threads} threads"
     )
+
+
+def write_png(output: Path, text: str, caption: str) -> Path:
+    destination = output.with_suffix(".png")
+    with atomic_destination(destination) as temporary:
+        temporary.write_bytes(curves_png(text, caption))
+    return destination
+
+
+def replot(args: argparse.Namespace) -> Path:
+    """Redraw OUTPUT.png from OUTPUT.csv, with the CSV's last step as the caption's steps; the PNG's path."""
+    source = args.output.with_suffix(".csv")
+    if not source.is_file():
+        raise SystemExit(f"{source}: not found; --replot redraws the figure from the CSV that a training run wrote")
+    text = source.read_text(encoding="utf-8")
+    steps = max((int(row["step"]) for row in csv.DictReader(io.StringIO(text))), default=0)
+    return write_png(args.output, text, caption(args, steps))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parse_args(argv)
+    if args.replot:
+        print(f"wrote {replot(args)}")
+        return 0
+    text, timings = train_all(args)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     with atomic_destination(args.output.with_suffix(".csv")) as temporary:
         temporary.write_text(text, encoding="utf-8")
-    with atomic_destination(args.output.with_suffix(".png")) as temporary:
-        temporary.write_bytes(curves_png(text, caption))
-    print("\n".join(["", *timings, f"wrote {args.output.with_suffix('.csv')} and {args.output.with_suffix('.png')}"]))
+    png = write_png(args.output, text, caption(args, args.steps))
+    print("\n".join(["", *timings, f"wrote {args.output.with_suffix('.csv')} and {png}"]))
     return 0
 
 

@@ -8,12 +8,23 @@ from __future__ import annotations
 
 import click
 
-from softprop_data.commands import convert, dataset, dataset_tools, leaderboard, models, scoring, simulate, splits
+from softprop_data.commands import (
+    ablation,
+    convert,
+    dataset,
+    dataset_tools,
+    leaderboard,
+    models,
+    scoring,
+    simulate,
+    splits,
+)
 
 __all__ = ["COMMANDS"]
 
 COMMANDS: list[click.Command] = [
     *models.COMMANDS,
+    *ablation.COMMANDS,
     *leaderboard.COMMANDS,
     *dataset.COMMANDS,
     *dataset_tools.COMMANDS,

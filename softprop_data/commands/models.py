@@ -13,20 +13,24 @@ from softprop_data.commands.common import (
     INPUT_FILE,
     NEW_FILE,
     count_option,
-    device_option,
     json_option,
     output_option,
     overwrite_option,
     part_option,
     print_json,
     progress,
-    seed_option,
     split_option,
-    workers_option,
+)
+from softprop_data.commands.model_options import (
+    int_list,
+    model_device_option,
+    model_option,
+    train_config,
+    training_options,
 )
 
 if TYPE_CHECKING:
-    from softprop_data.models.train import Progress, TrainConfig
+    from softprop_data.models.train import Progress
 
 __all__ = ["COMMANDS"]
 
@@ -35,72 +39,6 @@ Command = TypeVar("Command", bound=Callable[..., Any])
 _RUN = click.Path(exists=True, file_okay=False, path_type=Path)
 _FOLDER = click.Path(file_okay=False, path_type=Path)
 _STEPS = click.IntRange(min=1)
-
-
-def _int_list(value: str, option: str) -> list[int]:
-    try:
-        numbers = [int(part) for part in value.split(",") if part.strip()]
-    except ValueError:
-        raise click.BadParameter(f"{value!r} is not a comma-separated list of integers", param_hint=option) from None
-    if not numbers or min(numbers) < 1:
-        raise click.BadParameter(f"{value!r}: give positive integers, e.g. 16,32,64", param_hint=option)
-    return numbers
-
-
-def _device_option() -> Callable[[Command], Command]:
-    return device_option("auto (CUDA when present), cpu, cuda, cuda:N or mps.")
-
-
-def _model_option() -> Callable[[Command], Command]:
-    return click.option(
-        "--model",
-        type=click.Choice(["deepsoro", "foldingnet"]),
-        default="deepsoro",
-        show_default=True,
-        help="deepsoro: the improved decoder p = f(l(g) + c); foldingnet: the original, for comparison.",
-    )
-
-
-def _training_options(function: Command) -> Command:
-    options = [
-        count_option("--epochs", default=20, help="Epochs at most."),
-        click.option(
-            "--budget",
-            "budget_minutes",
-            type=click.FloatRange(min=0, min_open=True),
-            default=None,
-            help="Stop after this many minutes (per run); not reproducible: stops on the clock.",
-        ),
-        count_option("--batch-size", default=16, help="Frames per training step."),
-        click.option(
-            "--lr",
-            "learning_rate",
-            type=click.FloatRange(min=0, min_open=True),
-            default=1e-4,
-            show_default=True,
-            help="Adam learning rate.",
-        ),
-        count_option("--points", default=1024, help="Training points per view (prototype and ground-truth samples)."),
-        click.option(
-            "--prototype",
-            type=click.Choice(["grid", "half-cylinder", "body"]),
-            default="grid",
-            show_default=True,
-            help="What the decoders fold: the paper's planar grid, a half cylinder, or the dataset's /body.",
-        ),
-        seed_option("Seeds the weights, shuffling and point samples.", minimum=None),
-        workers_option("DataLoader workers.", default=0, minimum=0),
-    ]
-    for option in reversed(options):
-        function = option(function)
-    return function
-
-
-def _train_config(image_res: int = 64, latent: int = 512, **values: Any) -> TrainConfig:
-    """The training options, named as ``TrainConfig``'s fields, and the square image side."""
-    from softprop_data.models.train import TrainConfig
-
-    return TrainConfig(image_size=(image_res, image_res), latent=latent, **values)
 
 
 def _loss_bar() -> Callable[[Progress], None]:
@@ -120,15 +58,15 @@ def _loss_bar() -> Callable[[Progress], None]:
 @click.command()
 @click.argument("dataset", type=INPUT_FILE)
 @split_option()
-@_model_option()
+@model_option()
 @output_option("Run folder.", _FOLDER)
 @click.option("--image-res", type=click.IntRange(min=16), default=64, show_default=True, help="Square image side.")
 @count_option("--latent", default=512, help="Latent size K.")
-@_training_options
+@training_options
 @click.option("--steps", type=_STEPS, help="Optimizer steps in all, instead of --epochs (same seed, same weights).")
 @click.option("--eval-every", type=_STEPS, help="Validate every N steps, and at the end  [default: once per epoch].")
 @click.option("--checkpoint-every", type=_STEPS, help="Write last.pt every N steps too  [default: each validation].")
-@_device_option()
+@model_device_option()
 @click.option("--resume", is_flag=True, help="Continue the run in OUTPUT exactly where last.pt left it.")
 @json_option("Print the run description as JSON.")
 def train(dataset: Path, split_path: Path, output: Path, resume: bool, as_json: bool, **values: Any) -> None:
@@ -143,7 +81,7 @@ def train(dataset: Path, split_path: Path, output: Path, resume: bool, as_json: 
     if click.get_current_context().get_parameter_source("epochs") is ParameterSource.DEFAULT:
         values["epochs"] = None  # 20 epochs, or --steps, or on --resume the run's own (both: refused, exit 2)
     try:
-        run = train_run(dataset, split_path, output, _train_config(**values), resume=resume, progress=_loss_bar())
+        run = train_run(dataset, split_path, output, train_config(**values), resume=resume, progress=_loss_bar())
     except TrainingInterrupted as stopped:
         click.echo(str(stopped), err=True)
         click.get_current_context().exit(130)
@@ -165,7 +103,7 @@ def train(dataset: Path, split_path: Path, output: Path, resume: bool, as_json: 
     show_default=True,
     help="best: the lowest validation loss; last: the final epoch.",
 )
-@_device_option()
+@model_device_option()
 @overwrite_option()
 @json_option("Print what was written as JSON.")
 def predict(
@@ -215,18 +153,18 @@ def predict(
     show_default=True,
     help="Comma-separated point counts to time.",
 )
-@_device_option()
+@model_device_option()
 @click.option("--seconds", type=click.FloatRange(min=0.1), default=1.0, show_default=True, help="Timing per size.")
 @json_option("Print the rows and the memory figures as JSON.")
 def bench(run: Path, sizes: str, device: str, seconds: float, as_json: bool) -> None:
     """Time RUN's network at batch 1 like the paper's Table II: Hz against decoded points."""
     from softprop_data.models.bench import bench_run
 
-    report = bench_run(run, _int_list(sizes, "--points"), device, min_seconds=seconds)
+    report = bench_run(run, int_list(sizes, "--points"), device, min_seconds=seconds)
     if as_json:
         print_json(report.to_dict())
         return
-    click.echo(f"{run}: {report.model}, batch 1, {report.views} view(s), {report.hardware}")
+    click.echo(f"{run}: {report.model}, batch 1, {report.views} decoder(s), {report.hardware}")
     click.echo(f"  {'points':>8}{'Hz':>10}{'ms/frame':>11}{'plain ms':>11}{'speed-up':>10}")
     for row in report.rows:
         plain = "" if row.plain_ms_per_frame is None else f"{row.plain_ms_per_frame:>11.2f}{row.speedup:>9.2f}x"
@@ -235,60 +173,4 @@ def bench(run: Path, sizes: str, device: str, seconds: float, as_json: bool) -> 
     click.echo(f"  memory: {report.weights:,} weights" + (f" against KNN's {knn:,} stored floats" if knn else ""))
 
 
-@click.command()
-@click.argument("dataset", type=INPUT_FILE)
-@split_option()
-@output_option("Folder.", _FOLDER)
-@click.option("--image-res", "resolutions", default="16,32,64", show_default=True, help="Square sides to try.")
-@click.option("--latent", "latents", default="32,64,128,256,512", show_default=True, help="Latent sizes to try.")
-@_model_option()
-@_training_options
-@_device_option()
-@part_option("The split part to score.")
-@count_option("--predict-points", default=10_000, help="Points per view decoded for scoring each setting.")
-@json_option("Print the rows as JSON.")
-def ablate(
-    dataset: Path,
-    split_path: Path,
-    output: Path,
-    resolutions: str,
-    latents: str,
-    part: str,
-    predict_points: int,
-    as_json: bool,
-    **values: Any,
-) -> None:
-    """Train one run per image resolution and per latent size; tables like the paper's III and IV.
-
-    Give --budget (minutes per run) to keep it runnable on a CPU.
-    """
-    from softprop_data.models.ablate import ablate as run_ablation
-
-    base = _train_config(**values)
-    rows = run_ablation(
-        dataset,
-        split_path,
-        output,
-        base,
-        resolutions=_int_list(resolutions, "--image-res"),
-        latents=_int_list(latents, "--latent"),
-        part=part,
-        points=predict_points,
-        progress=lambda label: click.echo(f"training {label}", err=True),
-    )
-    if as_json:
-        print_json(rows)
-        return
-    for table, title in (("image_res", "image resolution (Table III)"), ("latent", "latent size (Table IV)")):
-        chosen = [row for row in rows if row["table"] == table]
-        if chosen:
-            click.echo(f"{title}: Hausdorff mm  mean  median  max")
-            for row in chosen:
-                click.echo(
-                    f"  {row['setting']:>8}  {row['hausdorff_mean_mm']:8.2f}{row['hausdorff_median_mm']:8.2f}"
-                    f"{row['hausdorff_max_mm']:8.2f}  ({row['epochs']} epochs)"
-                )
-    click.echo(f"{output / 'ablate.json'}")
-
-
-COMMANDS: list[click.Command] = [train, predict, bench, ablate]
+COMMANDS: list[click.Command] = [train, predict, bench]

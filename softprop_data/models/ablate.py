@@ -1,6 +1,7 @@
 """Ablations like the paper's Tables III and IV: accuracy against image resolution and latent size.
 
-Each setting trains a fresh run (the others at their defaults) under the same time budget,
+Each setting trains a fresh run (the others at their defaults) for the same steps (or epochs, or
+time budget),
 predicts the scored part and scores it with ``softprop_data.scoring`` (mean, median and max
 symmetric Hausdorff in mm). Image resolution varies with the latent size at its default, and
 the latent size with the resolution at its default, as in the paper. A rerun into the same
@@ -40,7 +41,8 @@ class AblationRow(AblationScores):
 
     table: str
     setting: str
-    epochs: int
+    epochs: int  # history rows (one per validation)
+    steps: int  # optimizer steps trained
     parameters: ParameterCounts
 
 
@@ -113,7 +115,10 @@ def ablate(
             progress(f"{table} {label}")
         run, scores = _trained_and_scored(run_dir, Path(dataset_path), Path(split_path), config, part, points, workers)
         epochs = len(run["history"])
-        rows.append(AblationRow(table=table, setting=label, epochs=epochs, parameters=run["parameters"], **scores))
+        steps = int(run.get("step", 0))
+        rows.append(
+            AblationRow(table=table, setting=label, epochs=epochs, steps=steps, parameters=run["parameters"], **scores)
+        )
     with atomic_destination(folder / "ablate.json") as temporary:
         temporary.write_text(json.dumps({"base": base.to_dict(), "part": part, "rows": rows}, indent=2))
     return rows

@@ -135,7 +135,7 @@ def bench_run(
     rows = bench_network(network, sizes, torch_device, body=body, min_seconds=min_seconds)
     return BenchReport(
         model=network.config.model,
-        views=len(network.config.views),
+        views=len(network.config.outputs),
         hardware=hardware_name(torch_device),
         rows=rows,
         weights=description["parameters"]["total"],

@@ -8,6 +8,7 @@ from typing import Any
 from softprop_data.models.decoders import DECODERS
 from softprop_data.models.encoder import RESNET_FEATURES
 from softprop_data.models.errors import OptionError
+from softprop_data.models.network import TARGETS
 from softprop_data.models.prototypes import PROTOTYPES
 from softprop_data.models.run_checks import range_problem
 
@@ -41,6 +42,7 @@ class TrainConfig:
     steps: int | None = None  # optimizer steps in all (global across epochs)
     eval_every: int | None = None  # validate every N steps; None: once per epoch (and always at the end)
     checkpoint_every: int | None = None  # last.pt every N steps; None: at each validation (and on SIGINT)
+    target: str = "views"  # "views": a decoder per view (the paper's); "body": one decoder, the whole body
 
     def __post_init__(self) -> None:
         if self.project is None:
@@ -52,6 +54,8 @@ class TrainConfig:
             raise OptionError(f"unknown model {self.model!r}; use one of {', '.join(DECODERS)}")
         if self.prototype not in PROTOTYPES:
             raise OptionError(f"unknown prototype {self.prototype!r}; use one of {', '.join(PROTOTYPES)}")
+        if self.target not in TARGETS:
+            raise OptionError(f"unknown target {self.target!r}; use one of {', '.join(TARGETS)}")
         if self.epochs is not None and self.steps is not None:
             raise OptionError("give --epochs or --steps, not both: one of them sets how long training runs")
         values: list[tuple[str, str, Any]] = [

@@ -5,6 +5,8 @@ that step lies in), ``train_loss`` (the mean training loss since the previous ro
 and ``val_chamfer_mm`` (on the split's val part; empty without one), and ``seconds`` (wall time
 of the run so far, over every resume). ``curves.png`` draws train and val loss against steps on a
 log axis with numpy and OpenCV only, from the CSV's text: the same CSV gives the same bytes.
+``loss_panel`` draws such a panel for any named (step, loss) series (benchmarks/fig5_decoders.py
+uses it too).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import csv
 import io
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +24,17 @@ import numpy.typing as npt
 
 from softprop_data._atomic import atomic_destination
 
-__all__ = ["CURVES_CSV", "CURVES_PNG", "curves_csv", "curves_png", "summary_lines", "write_curves"]
+__all__ = [
+    "CURVES_CSV",
+    "CURVES_PNG",
+    "PLATEAU_GAIN",
+    "curves_csv",
+    "curves_png",
+    "last_fifth_gain",
+    "loss_panel",
+    "summary_lines",
+    "write_curves",
+]
 
 CURVES_CSV = "curves.csv"
 CURVES_PNG = "curves.png"
@@ -32,6 +45,8 @@ _LEFT, _RIGHT, _TOP, _BOTTOM = 78, 20, 34, 52
 _TRAIN, _VAL = (180, 119, 31), (14, 127, 255)  # BGR: blue, orange
 _GRID, _INK = (225, 225, 225), (40, 40, 40)
 _FONT = 0  # cv2.FONT_HERSHEY_SIMPLEX
+
+Colour = tuple[int, int, int]  # BGR
 
 
 def _number(value: float | None, digits: str = ".9g") -> str:
@@ -62,66 +77,126 @@ def curves_csv(history: Sequence[Mapping[str, Any]], has_val: bool) -> str:
     return out.getvalue()
 
 
-def _series(text: str) -> tuple[list[float], list[float], list[tuple[float, float]]]:
-    """steps, train losses and (step, val loss) pairs from the CSV text."""
-    steps, train, val = [], [], []
+def _series(text: str) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+    """(step, train loss) and (step, val loss) pairs from the CSV text."""
+    train, val = [], []
     for row in csv.DictReader(io.StringIO(text)):
-        steps.append(float(row["step"]))
-        train.append(float(row["train_loss"]))
+        train.append((float(row["step"]), float(row["train_loss"])))
         if row["val_loss"]:
             val.append((float(row["step"]), float(row["val_loss"])))
-    return steps, train, val
+    return train, val
 
 
-def _log_ticks(low: float, high: float) -> list[float]:
-    """Tick values between 10**low and 10**high: decades, and 2 and 5 of each when there are few."""
+def _log_ticks(low: float, high: float, fine: bool = False) -> list[float]:
+    """Tick values between 10**low and 10**high: decades, and 2 and 5 of each when there are few;
+    every digit of each when ``fine`` and the axis spans under one decade."""
     decades = range(math.floor(low), math.ceil(high) + 1)
-    ticks = [10.0**power for power in decades]
-    if high - low < 2:
-        ticks = sorted(tick * factor for tick in ticks for factor in (1, 2, 5))
+    factors = range(1, 10) if fine and high - low < 1 else (1, 2, 5) if high - low < 2 else (1,)
+    ticks = sorted(10.0**power * factor for power in decades for factor in factors)
     return [tick for tick in ticks if low - 1e-9 <= math.log10(tick) <= high + 1e-9]
+
+
+@dataclass(frozen=True)
+class _Axes:
+    """The plot area of a panel in pixels, steps 0..span_x across it and log10 losses low..high up it."""
+
+    width: int
+    height: int
+    span_x: float
+    low: float
+    high: float
+
+    @classmethod
+    def fitting(
+        cls, series: Mapping[str, Sequence[tuple[float, float]]], size: tuple[int, int], margin: float
+    ) -> _Axes:
+        values = [loss for points in series.values() for _, loss in points if loss > 0]
+        low, high = (math.log10(min(values)), math.log10(max(values))) if values else (-1.0, 0.0)
+        if high - low < 0.3:
+            low, high = low - 0.15, high + 0.15
+        padding = margin * (high - low)
+        low, high = low - padding, high + padding
+        span_x = max((step for points in series.values() for step, _ in points), default=1.0) or 1.0
+        return cls(size[0] - _LEFT - _RIGHT, size[1] - _TOP - _BOTTOM, span_x, low, high)
+
+    def pixel(self, step: float, loss: float) -> tuple[int, int]:
+        y = (math.log10(max(loss, 1e-30)) - self.low) / (self.high - self.low)
+        return round(_LEFT + self.width * step / self.span_x), round(_TOP + self.height * (1.0 - y))
+
+
+def _draw_axes(image: npt.NDArray[np.uint8], axes: _Axes, fine_ticks: bool) -> None:
+    """Grid lines and labels at the log ticks, six step ticks along the bottom, and the frame."""
+    import cv2
+
+    bottom = _TOP + axes.height
+    for tick in _log_ticks(axes.low, axes.high, fine_ticks):
+        _, y = axes.pixel(0.0, tick)
+        cv2.line(image, (_LEFT, y), (_LEFT + axes.width, y), _GRID, 1)
+        cv2.putText(image, f"{tick:.3g}", (6, y + 4), _FONT, 0.4, _INK, 1, cv2.LINE_AA)
+    for index in range(6):
+        x = round(_LEFT + axes.width * index / 5)
+        cv2.line(image, (x, bottom), (x, bottom + 4), _INK, 1)
+        cv2.putText(image, f"{axes.span_x * index / 5:.0f}", (x - 12, bottom + 18), _FONT, 0.4, _INK, 1, cv2.LINE_AA)
+    cv2.rectangle(image, (_LEFT, _TOP), (_LEFT + axes.width, bottom), _INK, 1)
+
+
+def _draw_curve(
+    image: npt.NDArray[np.uint8], axes: _Axes, points: Sequence[tuple[float, float]], colour: Colour
+) -> None:
+    import cv2
+
+    pixels = [axes.pixel(step, loss) for step, loss in points]
+    if len(pixels) > 1:
+        cv2.polylines(image, [np.array(pixels, dtype=np.int32)], False, colour, 2, cv2.LINE_AA)
+    for centre in pixels:
+        cv2.circle(image, centre, 3, colour, -1, cv2.LINE_AA)
+
+
+def _draw_legend(image: npt.NDArray[np.uint8], axes: _Axes, colours: Mapping[str, Colour]) -> None:
+    """One line per label in the top right corner, as far in as the widest label needs (120 px at least)."""
+    import cv2
+
+    widest = max((cv2.getTextSize(label, _FONT, 0.45, 1)[0][0] for label in colours), default=0)
+    left = _LEFT + axes.width - max(120, widest + 40)
+    for row, (label, colour) in enumerate(colours.items()):
+        y = _TOP + 16 + 18 * row
+        cv2.line(image, (left, y - 4), (left + 24, y - 4), colour, 2, cv2.LINE_AA)
+        cv2.putText(image, label, (left + 30, y), _FONT, 0.45, _INK, 1, cv2.LINE_AA)
+
+
+def loss_panel(
+    series: Mapping[str, Sequence[tuple[float, float]]],
+    colours: Mapping[str, Colour],
+    size: tuple[int, int] = (_WIDTH, _HEIGHT),
+    title: str = "loss (log scale)",
+    *,
+    fine_ticks: bool = False,
+    margin: float = 0.0,
+) -> npt.NDArray[np.uint8]:
+    """A BGR image ``size`` (width, height) wide and high: each named series of (step, loss) points as a
+    curve in its colour against steps, on a log loss axis, with ``title`` above and every name in the legend.
+    ``fine_ticks`` labels every digit of a decade when the losses span less than one; ``margin`` is the
+    share of the loss axis left free above and below the curves, so that they clear the frame."""
+    import cv2
+
+    image: npt.NDArray[np.uint8] = np.full((size[1], size[0], 3), 255, dtype=np.uint8)
+    axes = _Axes.fitting(series, size, margin)
+    _draw_axes(image, axes, fine_ticks)
+    for name, points in series.items():
+        _draw_curve(image, axes, points, colours[name])
+    cv2.putText(image, "step", (_LEFT + axes.width // 2 - 14, size[1] - 12), _FONT, 0.45, _INK, 1, cv2.LINE_AA)
+    cv2.putText(image, title, (6, 20), _FONT, 0.45, _INK, 1, cv2.LINE_AA)
+    _draw_legend(image, axes, {name: colours[name] for name in series})
+    return image
 
 
 def curves_png(text: str) -> bytes:
     """``curves.png`` for the CSV text ``text``: train (blue) and val (orange) loss against steps, log y."""
     import cv2
 
-    image: npt.NDArray[np.uint8] = np.full((_HEIGHT, _WIDTH, 3), 255, dtype=np.uint8)
-    steps, train, val = _series(text)
-    values = [value for value in [*train, *(loss for _, loss in val)] if value > 0]
-    low, high = (math.log10(min(values)), math.log10(max(values))) if values else (-1.0, 0.0)
-    if high - low < 0.3:
-        low, high = low - 0.15, high + 0.15
-    span_x = max(steps, default=1.0) or 1.0
-    plot_w, plot_h = _WIDTH - _LEFT - _RIGHT, _HEIGHT - _TOP - _BOTTOM
-
-    def point(step: float, loss: float) -> tuple[int, int]:
-        y = (math.log10(max(loss, 1e-30)) - low) / (high - low)
-        return round(_LEFT + plot_w * step / span_x), round(_TOP + plot_h * (1.0 - y))
-
-    for tick in _log_ticks(low, high):
-        _, y = point(0.0, tick)
-        cv2.line(image, (_LEFT, y), (_LEFT + plot_w, y), _GRID, 1)
-        cv2.putText(image, f"{tick:.3g}", (6, y + 4), _FONT, 0.4, _INK, 1, cv2.LINE_AA)
-    for index in range(6):
-        step = span_x * index / 5
-        x = round(_LEFT + plot_w * index / 5)
-        cv2.line(image, (x, _TOP + plot_h), (x, _TOP + plot_h + 4), _INK, 1)
-        cv2.putText(image, f"{step:.0f}", (x - 12, _TOP + plot_h + 18), _FONT, 0.4, _INK, 1, cv2.LINE_AA)
-    cv2.rectangle(image, (_LEFT, _TOP), (_LEFT + plot_w, _TOP + plot_h), _INK, 1)
-    for colour, series in ((_TRAIN, list(zip(steps, train, strict=True))), (_VAL, val)):
-        points = [point(step, loss) for step, loss in series]
-        if len(points) > 1:
-            cv2.polylines(image, [np.array(points, dtype=np.int32)], False, colour, 2, cv2.LINE_AA)
-        for centre in points:
-            cv2.circle(image, centre, 3, colour, -1, cv2.LINE_AA)
-    cv2.putText(image, "step", (_LEFT + plot_w // 2 - 14, _HEIGHT - 12), _FONT, 0.45, _INK, 1, cv2.LINE_AA)
-    cv2.putText(image, "loss (log scale)", (6, 20), _FONT, 0.45, _INK, 1, cv2.LINE_AA)
-    legend = [("train loss", _TRAIN)] + ([("val loss", _VAL)] if val else [])
-    for row, (label, colour) in enumerate(legend):
-        y = _TOP + 16 + 18 * row
-        cv2.line(image, (_LEFT + plot_w - 120, y - 4), (_LEFT + plot_w - 96, y - 4), colour, 2, cv2.LINE_AA)
-        cv2.putText(image, label, (_LEFT + plot_w - 90, y), _FONT, 0.45, _INK, 1, cv2.LINE_AA)
+    train, val = _series(text)
+    series = {"train loss": train, **({"val loss": val} if val else {})}
+    image = loss_panel(series, {"train loss": _TRAIN, "val loss": _VAL})
     ok, encoded = cv2.imencode(".png", image)
     if not ok:  # pragma: no cover - OpenCV encodes any uint8 image as PNG
         raise RuntimeError("OpenCV could not encode the learning curves")
@@ -135,6 +210,28 @@ def write_curves(folder: Path, history: Sequence[Mapping[str, Any]], has_val: bo
         temporary.write_text(text, encoding="utf-8")
     with atomic_destination(folder / CURVES_PNG) as temporary:
         temporary.write_bytes(curves_png(text))
+
+
+PLATEAU_FRACTION = 0.2
+PLATEAU_GAIN = 0.02
+"""A run has reached its plateau when its val loss improves by less than 2% over its last fifth of steps."""
+
+
+def last_fifth_gain(history: Sequence[Mapping[str, Any]], fraction: float = PLATEAU_FRACTION) -> float | None:
+    """How much the val loss improved over the last ``fraction`` of the steps, relative to where it began:
+    (v(s0) - min over rows at s >= s0 of v) / v(s0), with s0 the last row at or before (1 - fraction) x the
+    last step. None without a val loss or with too few rows to tell."""
+    rows = [row for row in history if row.get("val_chamfer_mm") is not None and "step" in row]
+    if len(rows) < 2:
+        return None
+    cut = (1.0 - fraction) * rows[-1]["step"]
+    before = [row for row in rows if row["step"] <= cut]
+    if not before or before[-1] is rows[-1]:
+        return None
+    start = before[-1]
+    later = rows[rows.index(start) + 1 :]
+    begun = float(start["val_loss"])
+    return (begun - min(float(row["val_loss"]) for row in later)) / begun
 
 
 def summary_lines(run: Mapping[str, Any], folder: Path) -> list[str]:
@@ -154,4 +251,10 @@ def summary_lines(run: Mapping[str, Any], folder: Path) -> list[str]:
         f"{folder}: {run['model']['model']}, {run['parameters']['total']:,} weights "
         f"(KNN would store {run['knn_stored_floats']:,} floats); best.pt at {chosen or 'none'} ({by})"
     )
+    gain = last_fifth_gain(run["history"])
+    if gain is not None:
+        verdict = "a plateau" if gain < PLATEAU_GAIN else "still learning"
+        lines.append(
+            f"  val loss improved {100 * gain:.1f}% over the last fifth of the steps ({verdict}: under 2% is one)"
+        )
     return lines

@@ -14,6 +14,11 @@ sampling, normalisation and the conversion to float happen on every read. A fram
 3 x cameras x width x height bytes of images plus 12 bytes a stored point per view: at 32x32,
 toy-v2's 1,000 training frames (6 cameras, 4,096 points) hold 68 MB, toy-v1's 5,250 (5 cameras)
 339 MB. Each DataLoader worker keeps its own cache of the frames it served.
+
+With ``geometry`` (for ``--target body``), items also carry where each view saw the body:
+``view_body`` (V, 4, 4) float64, T_view_body, and ``masks``, each view's stored pixel classes (or
+1.0 visibility) or None where absent (``placement.py``; 77 KB a view at 320x240, cached too).
+Construction then refuses frames without a valid pose and views without a mask.
 """
 
 from __future__ import annotations
@@ -31,6 +36,8 @@ import torch.utils.data
 
 from softprop_data.format.reader import SoftPropDataset, open_dataset
 from softprop_data.models.errors import ModelError
+from softprop_data.models.placement import ViewCamera, body_poses, check_masks, sessions_of, view_cameras
+from softprop_data.records.dataset import ViewCloud
 from softprop_data.splits import SplitError, check_manifest, cited_fingerprint, read_manifest
 
 __all__ = ["DEFAULT_CACHE_BYTES", "FrameDataError", "FrameDataset", "collate_frames", "denormalize", "make_loader"]
@@ -73,6 +80,7 @@ class _Stored(NamedTuple):
 
     planes: npt.NDArray[np.uint8]
     clouds: tuple[npt.NDArray[np.float32] | None, ...]
+    masks: tuple[npt.NDArray[Any] | None, ...] = ()  # with geometry: each view's pixel classes or visibility
 
 
 class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
@@ -89,6 +97,7 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
         normalize: bool = True,
         clouds: bool = True,
         cache_bytes: int = DEFAULT_CACHE_BYTES,
+        geometry: bool = False,
     ) -> None:
         if points_per_view is not None and points_per_view < 1:
             raise FrameDataError(f"points_per_view {points_per_view} must be positive, or None for every point")
@@ -108,6 +117,12 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
             self.scale = float(dataset.normalization.scale)
             self.fingerprint = cited_fingerprint(dataset)  # a public file cites its full dataset
             self._indices = self._global_indices(dataset)
+            self.geometry = geometry
+            self.view_cameras: tuple[ViewCamera, ...] = view_cameras(dataset) if geometry else ()
+            self._world_body = body_poses(dataset, self._indices, self.frame_uids) if geometry else None
+            self._located = sessions_of(dataset, self._indices) if geometry else []
+            if geometry:
+                check_masks(dataset, self._indices)
         self.channels = 3 * len(self.cameras)
         # shared memory, so set_epoch in the parent reaches persistent workers too
         self._epoch = torch.zeros(1, dtype=torch.int64).share_memory_()
@@ -188,7 +203,7 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
     def __getitem__(self, i: int) -> dict[str, Any]:
         """One frame: ``images`` (channels, H, W) float32 in [0, 1]; ``clouds`` (V, P, 3) float32,
         normalised (or mm), zero where absent or padded; ``lengths`` (V,) int64; ``present`` (V,) bool;
-        ``frame_uid``; ``index`` (position in ``frame_uids``)."""
+        ``frame_uid``; ``index`` (position in ``frame_uids``); with ``geometry``, ``view_body`` and ``masks``."""
         if not 0 <= i < len(self):
             raise IndexError(f"{self.path}: item {i} out of range 0..{len(self) - 1}")
         uid = self.frame_uids[i]
@@ -198,7 +213,7 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
         stacked = np.zeros((len(self.views), width, 3), dtype=np.float32)
         for row, cloud in enumerate(clouds):
             stacked[row, : len(cloud)] = cloud
-        return {
+        item = {
             "images": torch.from_numpy(stored.planes.astype(np.float32) / 255.0),
             "clouds": torch.from_numpy(stacked),
             "lengths": torch.tensor([len(cloud) for cloud in clouds], dtype=torch.int64),
@@ -206,6 +221,11 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
             "frame_uid": uid,
             "index": i,
         }
+        if self._world_body is not None:
+            view_world = np.stack([camera.view_world for camera in self.view_cameras])
+            item["view_body"] = torch.from_numpy(view_world @ self._world_body[i])
+            item["masks"] = stored.masks
+        return item
 
     def _stored(self, i: int) -> _Stored:
         """Frame ``i`` as read: from the cache, else from the file (and then cached, while it fits)."""
@@ -213,16 +233,31 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
         if cached is not None:
             return cached
         dataset, index = self._reader(), self._indices[i]
-        clouds = tuple(dataset.cloud(view, index) if self.read_clouds else None for view in self.views)
-        stored = _Stored(self._planes(dataset, index), clouds)
-        size = stored.planes.nbytes + sum(cloud.nbytes for cloud in clouds if cloud is not None)
+        if self.geometry and self.read_clouds:
+            stored = self._stored_with_masks(dataset, i)
+        else:
+            clouds = tuple(dataset.cloud(view, index) if self.read_clouds else None for view in self.views)
+            stored = _Stored(self._planes(dataset, index), clouds)
+        arrays: list[npt.NDArray[Any]] = [stored.planes]
+        arrays += [array for array in (*stored.clouds, *stored.masks) if array is not None]
+        size = sum(array.nbytes for array in arrays)
         if self._cached_bytes + size <= self.cache_bytes:
-            arrays: list[npt.NDArray[Any]] = [stored.planes, *(cloud for cloud in clouds if cloud is not None)]
             for array in arrays:
                 array.flags.writeable = False  # shared by every later item of this frame
             self._cache[i] = stored
             self._cached_bytes += size
         return stored
+
+    def _stored_with_masks(self, dataset: SoftPropDataset, i: int) -> _Stored:
+        """Frame ``i`` with each view's mask: pixel classes where stored, else the 1.0 visibility."""
+        session, local = self._located[i]
+        clouds: list[npt.NDArray[np.float32] | None] = []
+        masks: list[npt.NDArray[Any] | None] = []
+        for view in self.views:
+            cloud = dataset.view_clouds(view, session, local, local + 1)[0]
+            clouds.append(None if cloud is None else np.asarray(cloud.points, dtype=np.float32))
+            masks.append(None if cloud is None else _mask_of(cloud))
+        return _Stored(self._planes(dataset, self._indices[i]), tuple(clouds), tuple(masks))
 
     def _planes(self, dataset: SoftPropDataset, index: int) -> npt.NDArray[np.uint8]:
         """The frame's images, resized, as (3 x cameras, H, W) uint8 planes in camera order."""
@@ -249,6 +284,11 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
         return ((np.asarray(points, dtype=np.float64) - self.center) / self.scale).astype(np.float32)
 
 
+def _mask_of(cloud: ViewCloud) -> npt.NDArray[Any] | None:
+    """A view's pixel classes where stored, else its format 1.0 visibility mask."""
+    return cloud.pixel_class if cloud.pixel_class is not None else cloud.visibility
+
+
 def collate_frames(batch: list[dict[str, Any]]) -> dict[str, Any]:
     """Stack items into a batch; clouds are zero-padded to the batch's longest view (a no-op with
     ``points_per_view``). ``frame_uid`` becomes a list of str, ``index`` an int64 tensor."""
@@ -259,7 +299,7 @@ def collate_frames(batch: list[dict[str, Any]]) -> dict[str, Any]:
         clouds = torch.zeros((len(batch), batch[0]["clouds"].shape[0], max(widths), 3), dtype=torch.float32)
         for row, item in enumerate(batch):
             clouds[row, :, : item["clouds"].shape[1]] = item["clouds"]
-    return {
+    collated = {
         "images": torch.stack([item["images"] for item in batch]),
         "clouds": clouds,
         "lengths": torch.stack([item["lengths"] for item in batch]),
@@ -267,6 +307,10 @@ def collate_frames(batch: list[dict[str, Any]]) -> dict[str, Any]:
         "frame_uid": [item["frame_uid"] for item in batch],
         "index": torch.tensor([item["index"] for item in batch], dtype=torch.int64),
     }
+    if "view_body" in batch[0]:
+        collated["view_body"] = torch.stack([item["view_body"] for item in batch])
+        collated["masks"] = [item["masks"] for item in batch]
+    return collated
 
 
 def _worker_init(worker_id: int) -> None:

@@ -39,9 +39,10 @@ from softprop_data.models.checkpoint import (
 from softprop_data.models.curves import write_curves
 from softprop_data.models.data import FrameDataset, collate_frames, make_loader
 from softprop_data.models.errors import CheckpointError, ModelError
-from softprop_data.models.loss import multiview_chamfer
-from softprop_data.models.network import ShapeNetwork
+from softprop_data.models.loss import batch_visible_chamfer, multiview_chamfer
+from softprop_data.models.network import BODY_DECODER, ShapeNetwork
 from softprop_data.models.order import EpochBatches, order_seed, random_states
+from softprop_data.models.placement import Placer
 
 __all__ = ["Pending", "Progress", "StepLoop", "TrainingInterrupted", "batch_loss"]
 
@@ -78,10 +79,28 @@ class Pending:
 
 
 def batch_loss(
-    network: ShapeNetwork, batch: dict[str, Any], prototype: torch.Tensor, device: torch.device
+    network: ShapeNetwork,
+    batch: dict[str, Any],
+    prototype: torch.Tensor,
+    device: torch.device,
+    placer: Placer | None = None,
 ) -> torch.Tensor:
-    """The multi-view Chamfer loss of one batch."""
+    """The multi-view Chamfer loss of one batch; for a whole-body network (``placer`` given) the
+    visibility-aware one (``loss.visible_chamfer``)."""
     codes = network.encoder(batch["images"].to(device))
+    if network.config.target == "body":
+        if placer is None:
+            raise ModelError("a whole-body network's loss needs the views' placement; load the data with geometry")
+        prediction = network.decoder(BODY_DECODER)(codes, prototype)
+        present = batch["present"].numpy()
+        seen = placer.visible(prediction.detach().cpu().numpy(), batch["view_body"].numpy(), batch["masks"], present)
+        return batch_visible_chamfer(
+            prediction,
+            batch["clouds"].to(device),
+            batch["lengths"].to(device),
+            batch["present"].to(device),
+            torch.from_numpy(seen).to(device),
+        )
     return multiview_chamfer(
         codes,
         lambda view, subset: network.decoder(view)(subset, prototype),
@@ -142,6 +161,7 @@ class StepLoop:
     checkpoint_every: int
     deadline: float | None = None
     progress: Callable[[Progress], None] | None = None
+    placer: Placer | None = None  # a whole-body network's views
     step: int = 0
     history: list[EpochRecord] = field(default_factory=list)
     best: BestStep | None = None
@@ -209,7 +229,7 @@ class StepLoop:
         return False
 
     def _train_step(self, batch: dict[str, Any]) -> float:
-        loss = batch_loss(self.network, batch, self.prototype, self.device)
+        loss = batch_loss(self.network, batch, self.prototype, self.device, self.placer)
         value = float(loss.detach())
         if not math.isfinite(value):
             raise ModelError(f"training diverged at step {self.step + 1} (loss {value}); lower the learning rate")
@@ -248,7 +268,7 @@ class StepLoop:
         total, batches = 0.0, 0
         with torch.no_grad():
             for batch in make_loader(data, batch_size=self.batch_size, workers=0):
-                total += float(batch_loss(self.network, batch, self.prototype, self.device))
+                total += float(batch_loss(self.network, batch, self.prototype, self.device, self.placer))
                 batches += 1
         self.network.train()
         torch.set_rng_state(state)

@@ -14,6 +14,17 @@ the (B, P, G) matrix and its backward pass: about 5x faster on a CPU at 1,024 x 
 The distances are also more exact than the expansion's (``dense_chamfer_distance``, the former
 implementation, kept as the reference: the two agree to float rounding). ``multiview_chamfer``
 makes one such call for all views of a batch.
+
+The whole-body target (``visible_chamfer``, ``--target body``): one prediction P of the whole body,
+against the views' partial clouds G_i and the predicted points V_i subset of P that view i could
+have seen (``placement.py``, the scoring's visibility test under the recorded pose):
+
+D(P; G, V) = 1/2 (1 / sum_i |G_i|) sum_i sum_{g in G_i} min_{p in P} ||g - p||
+           + 1/2 mean over the views with V_i non-empty of (1/|V_i|) sum_{p in V_i} min_{g in G_i} ||p - g||
+
+so every measured point pulls the prediction (GT -> prediction over all points), and a predicted
+point is charged only by a view that could have seen it (prediction -> GT over the visible ones).
+The loss of a batch is the mean of D over its frames that have any ground truth.
 """
 
 from __future__ import annotations
@@ -22,7 +33,13 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-__all__ = ["chamfer_distance", "dense_chamfer_distance", "multiview_chamfer"]
+__all__ = [
+    "batch_visible_chamfer",
+    "chamfer_distance",
+    "dense_chamfer_distance",
+    "multiview_chamfer",
+    "visible_chamfer",
+]
 
 _EPSILON = 1e-12  # keeps the square root differentiable where a point sits exactly on another
 _SEARCH_ELEMENTS = 1 << 20  # the nearest-neighbour search takes frames in chunks of at most this many pairs
@@ -124,3 +141,41 @@ def multiview_chamfer(
     for distance in distances:
         total = total + distance.mean()
     return total
+
+
+def visible_chamfer(
+    prediction: torch.Tensor, clouds: torch.Tensor, lengths: torch.Tensor, present: torch.Tensor, visible: torch.Tensor
+) -> torch.Tensor:
+    """Per-frame whole-body distance D (B,) (module doc) of (B, P, 3) predictions against (B, V, G, 3) views
+    padded past ``lengths`` (B, V), ``present`` (B, V), with ``visible`` (B, V, P) the points each view saw.
+
+    A frame with no truth point in any view gets 0 (``batch_visible_chamfer`` leaves it out)."""
+    batch = prediction.shape[0]
+    measured = lengths * present
+    pulled = prediction.new_zeros(batch)
+    charged = prediction.new_zeros(batch)
+    charging_views = prediction.new_zeros(batch)
+    positions = torch.arange(clouds.shape[2], device=clouds.device)[None, :]
+    for column in range(clouds.shape[1]):
+        truth, valid = clouds[:, column], positions < measured[:, column : column + 1]
+        to_truth, to_prediction = _nearest(prediction, truth, valid)
+        backward_squared = (truth - _gather(prediction, to_prediction)).square().sum(dim=2)
+        pulled = pulled + ((backward_squared + _EPSILON).sqrt() * valid).sum(dim=1)
+        weights = visible[:, column] & (measured[:, column : column + 1] > 0)
+        forward_squared = (prediction - _gather(truth, to_truth)).square().sum(dim=2)
+        seen = weights.sum(dim=1)
+        forward = ((forward_squared + _EPSILON).sqrt() * weights).sum(dim=1) / seen.clamp_min(1)
+        charged, charging_views = charged + forward, charging_views + (seen > 0)
+    backward = pulled / measured.sum(dim=1).clamp_min(1)
+    return 0.5 * backward + 0.5 * charged / charging_views.clamp_min(1)
+
+
+def batch_visible_chamfer(
+    prediction: torch.Tensor, clouds: torch.Tensor, lengths: torch.Tensor, present: torch.Tensor, visible: torch.Tensor
+) -> torch.Tensor:
+    """The mean of ``visible_chamfer`` over the frames with any ground truth (0 when none has)."""
+    distances = visible_chamfer(prediction, clouds, lengths, present, visible)
+    measured = (lengths * present).sum(dim=1) > 0
+    if not bool(measured.any()):
+        return prediction.sum() * 0.0
+    return distances[measured].mean()

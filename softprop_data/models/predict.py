@@ -135,7 +135,7 @@ def predict(
         hardware=hardware_name(torch_device),
         training_split_sha256=run["split_sha256"],
     )
-    views = list(network.config.views)
+    views = list(network.config.outputs)
     writer = SubmissionWriter(output, info, views)  # holds the clouds; writes only at close
     try:
         model_seconds = _predict_all(
@@ -191,7 +191,7 @@ def _predict_all(
 ) -> float:
     """Adds every frame's clouds (mm) to ``writer``; returns the seconds spent in the model."""
     center, scale = normalization
-    views = list(network.config.views)
+    views = list(network.config.outputs)
     model_seconds = 0.0
     with torch.no_grad():
         for batch in make_loader(data, batch_size=batch_size, workers=0):

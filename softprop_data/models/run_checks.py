@@ -16,6 +16,7 @@ from typing import Any, NamedTuple
 
 from softprop_data.models.decoders import DECODERS
 from softprop_data.models.errors import CheckpointError
+from softprop_data.models.network import TARGETS
 from softprop_data.models.prototypes import PROTOTYPES
 from softprop_data.records.dataset import NAME_PATTERN
 
@@ -125,6 +126,8 @@ def _check_model(model: Any, where: str) -> None:
     fields.number("channels")
     fields.image_size()
     fields.flag("project")
+    if "target" in fields.document:
+        fields.text("target", choices=TARGETS)
     views = fields.get("views")
     if not isinstance(views, list) or range_problem(len(views), "views") is not None:
         raise fields.wrong("views", f"is {_shown(views)}, not a list of 1 to 64 view names")
@@ -155,6 +158,8 @@ def _check_train(train: Any, where: str) -> None:
         fields.text("model", choices=DECODERS)
     if "prototype" in present:
         fields.text("prototype", choices=PROTOTYPES)
+    if "target" in present:
+        fields.text("target", choices=TARGETS)
     if "device" in present:
         fields.text("device")
     if fields.document.get("project") is not None:

@@ -44,6 +44,7 @@ from softprop_data.models.errors import ModelError
 from softprop_data.models.loop import Progress, StepLoop, TrainingInterrupted, batch_loss
 from softprop_data.models.network import ModelConfig, ShapeNetwork, count_parameters
 from softprop_data.models.order import restore_random_states
+from softprop_data.models.placement import Placer
 from softprop_data.models.prototypes import make_prototype
 from softprop_data.models.resume import ResumeError, check_resumable, restore_last
 from softprop_data.splits import manifest_sha256, read_manifest
@@ -109,7 +110,12 @@ def prototype_points(kind: str, count: int, body_source: dict[str, torch.Tensor]
 
 
 def _loaders(dataset_path: Path, split_path: Path, config: TrainConfig) -> tuple[FrameDataset, FrameDataset | None]:
-    options: dict[str, Any] = {"image_size": config.image_size, "points_per_view": config.points, "seed": config.seed}
+    options: dict[str, Any] = {
+        "image_size": config.image_size,
+        "points_per_view": config.points,
+        "seed": config.seed,
+        "geometry": config.target == "body",
+    }
     train_set = FrameDataset.from_split(dataset_path, split_path, "train", **options)
     if len(train_set) == 0:
         raise ModelError(f"{split_path}: the train part is empty; nothing to learn from")
@@ -127,6 +133,7 @@ def _model_config(train_set: FrameDataset, config: TrainConfig) -> ModelConfig:
         image_size=config.image_size,
         prototype=config.prototype,
         project=bool(config.project),
+        target=config.target,
     )
 
 
@@ -236,6 +243,7 @@ def _train(
         checkpoint_every=config.checkpoint_every or eval_every,
         deadline=None if config.budget_minutes is None else time.monotonic() + 60.0 * config.budget_minutes,
         progress=progress,
+        placer=Placer(train_set.view_cameras, train_set.center, train_set.scale) if config.target == "body" else None,
     )
     run["train"], run["parameters"] = config.to_dict(), _parameter_counts(network)
     val_part = None if val_set is None else "val"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import importlib.util
 import io
+import re
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -55,9 +56,31 @@ def test_the_csv_has_one_row_per_run_and_evaluation_and_the_figure_is_determinis
     png = fig5.curves_png(text, "caption")
     assert png == fig5.curves_png(text, "caption")
     image = cv2.imdecode(np.frombuffer(png, dtype=np.uint8), cv2.IMREAD_COLOR)
-    assert image.shape == (fig5._PANEL_H + 28, 2 * fig5._PANEL_W, 3)
+    width, height = fig5.PANEL_SIZE
+    assert image.shape == (height + 28, 2 * width, 3)
     for colour in fig5.COLOURS.values():  # each run's curve is drawn
         assert np.any(np.all(image == np.array(colour, dtype=np.uint8), axis=2))
+
+
+def test_replot_redraws_the_png_from_the_csv_without_training(
+    fig5: ModuleType, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def no_training(*args: object) -> None:
+        raise AssertionError("--replot trained")
+
+    monkeypatch.setattr(fig5, "build_data", no_training)
+    monkeypatch.setattr(fig5, "train_run", no_training)
+    output = tmp_path / "fig5"
+    text = fig5.curves_csv([("deepsoro-grid", "deepsoro", "grid", fake_run([0.4, 0.2, 0.1]))])
+    output.with_suffix(".csv").write_text(text)
+    assert fig5.main(["--replot", "--output", str(output)]) == 0
+    caption = fig5.caption(fig5.parse_args([]), 30)  # the CSV's last step
+    assert output.with_suffix(".png").read_bytes() == fig5.curves_png(text, caption)
+    assert output.with_suffix(".csv").read_text() == text
+    missing = tmp_path / "none"
+    with pytest.raises(SystemExit, match=re.escape(f"{missing.with_suffix('.csv')}: not found")):
+        fig5.main(["--replot", "--output", str(missing)])
+    assert not missing.with_suffix(".png").exists()
 
 
 def test_the_script_trains_three_runs_at_equal_steps_and_a_rerun_changes_nothing(

@@ -186,3 +186,41 @@ def test_ablate_trains_and_scores_one_run_per_setting_and_resumes(tiny: dict[str
     assert [row["epochs"] for row in again] == [1, 1]  # resumed: nothing trained twice
     with pytest.raises(ModelError, match="at least one"):
         ablate(tiny["dataset"], tiny["split"], tmp_path, base)
+
+
+def test_the_ablate_command_trains_every_setting_for_the_same_steps(tiny: dict[str, Any], tmp_path: Path) -> None:
+    args = ["--image-res", "16", "--latent", "8", "--points", "16", "--batch-size", "4", "--predict-points", "32"]
+    ablated = CliRunner().invoke(
+        main,
+        [
+            "ablate",
+            str(tiny["dataset"]),
+            "--split",
+            str(tiny["split"]),
+            "-o",
+            str(tmp_path),
+            "--steps",
+            "3",
+            *args,
+            "--json",
+        ],
+    )
+    assert ablated.exit_code == 0, ablated.output
+    assert [row["steps"] for row in json.loads(ablated.stdout)] == [3, 3]
+    both = CliRunner().invoke(
+        main,
+        [
+            "ablate",
+            str(tiny["dataset"]),
+            "--split",
+            str(tiny["split"]),
+            "-o",
+            str(tmp_path / "b"),
+            "--steps",
+            "3",
+            "--epochs",
+            "2",
+            *args,
+        ],
+    )
+    assert both.exit_code == 2 and "--epochs or --steps" in both.output

@@ -1,0 +1,81 @@
+"""The reference entries' table (issue #19): per preset and method, the mean symmetric Hausdorff over the test frames
+under the plain and the visible protocol, each with a bootstrap 95% interval over frames, and each method's change
+against knn, beside the floor (the oracle at 10,000 points).
+
+    .venv/bin/python scripts/reference-table.py WORK PRESET:METHOD ...
+
+reads WORK/<preset>.<method>.scores/per_frame.csv (from `softprop-data score`) and WORK/<preset>.h5 with the published
+split leaderboard/presets/<preset>.split.json; prints markdown.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+RESAMPLES = 2000
+
+
+def bootstrap(values: np.ndarray) -> tuple[float, float]:
+    """The 2.5th and 97.5th percentiles of the mean over frames resampled with replacement (seed 0)."""
+    rng = np.random.default_rng(0)
+    means = values[rng.integers(0, len(values), (RESAMPLES, len(values)))].mean(axis=1)
+    low, high = np.percentile(means, [2.5, 97.5])
+    return float(low), float(high)
+
+
+def frames(work: Path, preset: str, method: str) -> pd.DataFrame:
+    scores = pd.read_csv(work / f"{preset}.{method}.scores" / "per_frame.csv")
+    return scores.groupby("frame_uid").mean(numeric_only=True)
+
+
+def floor_row(work: Path, preset: str) -> dict[str, float]:
+    cached = work / f"{preset}.floor.json"
+    if not cached.exists():
+        from softprop_data.scoring.floor import score_floor
+
+        split = Path("leaderboard/presets") / f"{preset}.split.json"
+        metrics = score_floor(work / f"{preset}.h5", split, points=10_000).to_dict()["metrics"]
+        cached.write_text(json.dumps({key: metrics[key] for key in ("hausdorff_mm", "visible_hausdorff_mm")}))
+    stored = json.loads(cached.read_text())
+    return {key: float(stored[key]["mean"]) for key in ("hausdorff_mm", "visible_hausdorff_mm")}
+
+
+def cell(values: np.ndarray) -> str:
+    low, high = bootstrap(values)
+    return f"{values.mean():.1f} ({low:.1f}-{high:.1f})"
+
+
+def change(value: float, knn: float) -> str:
+    return "" if knn == 0 else f"{100 * (value - knn) / knn:+.0f}%"
+
+
+def main(argv: list[str]) -> int:
+    work, entries = Path(argv[0]), [entry.split(":", 1) for entry in argv[1:]]
+    print(
+        "| preset | method | mean Hausdorff mm (95% CI) | against knn | visible mean Hausdorff mm (95% CI) "
+        "| against knn | median | Chamfer mean |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for preset in dict.fromkeys(preset for preset, _ in entries):
+        knn = frames(work, preset, "knn")
+        for method in [method for name, method in entries if name == preset]:
+            table = frames(work, preset, method)
+            plain, visible = table["hausdorff_mm"].to_numpy(), table["visible_hausdorff_mm"].to_numpy()
+            print(
+                f"| `{preset}` | {method} | {cell(plain)} | {change(plain.mean(), knn['hausdorff_mm'].mean())} | "
+                f"{cell(visible)} | {change(visible.mean(), knn['visible_hausdorff_mm'].mean())} | "
+                f"{np.median(plain):.1f} | {table['chamfer_mm'].mean():.2f} |"
+            )
+        floor = floor_row(work, preset)
+        plain_floor, visible_floor = floor["hausdorff_mm"], floor["visible_hausdorff_mm"]
+        print(f"| `{preset}` | floor (oracle, 10,000 points) | {plain_floor:.1f} | | {visible_floor:.1f} | | | |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
