@@ -76,14 +76,8 @@ class _Group(click.Group):
             click.echo(line, err=True)
             sys.exit(EXIT_BAD_USAGE)
         except KeyboardInterrupt:
-            click.echo(_INTERRUPTED.get(ctx.invoked_subcommand or "", "interrupted; nothing was written"), err=True)
+            click.echo("interrupted; nothing was written", err=True)
             sys.exit(130)
-
-
-_INTERRUPTED = {
-    "train": "interrupted at once (a second Ctrl-C): the run folder keeps its last checkpoint; continue with --resume",
-}
-"""What an interrupt leaves, where it is not 'nothing': a run folder keeps its last.pt (written atomically)."""
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})

@@ -60,7 +60,12 @@ def training_options(function: Command) -> Command:
             show_default=True,
             help="Adam learning rate.",
         ),
-        count_option("--points", default=1024, help="Training points per view (prototype and ground-truth samples)."),
+        count_option(
+            "--points",
+            default=1024,
+            help="Training points per view (prototype and ground-truth samples); with --target body, the whole "
+            "body's prototype points and each view's ground-truth samples.",
+        ),
         click.option(
             "--prototype",
             type=click.Choice(["grid", "half-cylinder", "body"]),

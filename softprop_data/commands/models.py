@@ -85,6 +85,11 @@ def train(dataset: Path, split_path: Path, output: Path, resume: bool, as_json: 
     except TrainingInterrupted as stopped:
         click.echo(str(stopped), err=True)
         click.get_current_context().exit(130)
+    except KeyboardInterrupt:  # a second Ctrl-C, or one before the loop's handler: the checkpoint on disk stands
+        kept = (output / "last.pt").is_file()
+        line = "the run folder keeps its last checkpoint; continue with --resume" if kept else "nothing was written"
+        click.echo(f"{output}: interrupted at once; {line}", err=True)
+        click.get_current_context().exit(130)
     print_json(run) if as_json else click.echo("\n".join(summary_lines(run, output)))
 
 
@@ -94,7 +99,7 @@ def train(dataset: Path, split_path: Path, output: Path, resume: bool, as_json: 
 @split_option()
 @output_option("Submission.", NEW_FILE)
 @part_option("The split part to predict.")
-@count_option("--points", default=10_000, help="Points per view.")
+@count_option("--points", default=10_000, help="Points per view (the whole body's, for a --target body run).")
 @count_option("--batch-size", default=16, help="Frames per forward pass.")
 @click.option(
     "--checkpoint",

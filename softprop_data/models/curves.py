@@ -219,8 +219,9 @@ PLATEAU_GAIN = 0.02
 
 def last_fifth_gain(history: Sequence[Mapping[str, Any]], fraction: float = PLATEAU_FRACTION) -> float | None:
     """How much the val loss improved over the last ``fraction`` of the steps, relative to where it began:
-    (v(s0) - min over rows at s >= s0 of v) / v(s0), with s0 the last row at or before (1 - fraction) x the
-    last step. None without a val loss or with too few rows to tell."""
+    (v(s0) - min over the rows after s0 of v) / v(s0), with s0 the last row at or before (1 - fraction) x the
+    last step; negative where every later row is worse. None without a val loss, with too few rows to tell, or
+    where v(s0) is not positive."""
     rows = [row for row in history if row.get("val_chamfer_mm") is not None and "step" in row]
     if len(rows) < 2:
         return None
@@ -231,7 +232,19 @@ def last_fifth_gain(history: Sequence[Mapping[str, Any]], fraction: float = PLAT
     start = before[-1]
     later = rows[rows.index(start) + 1 :]
     begun = float(start["val_loss"])
+    if not begun > 0:
+        return None
     return (begun - min(float(row["val_loss"]) for row in later)) / begun
+
+
+def _plateau_verdict(gain: float) -> str:
+    if gain < 0:
+        return (
+            f"val loss rose {100 * -gain:.1f}% over the last fifth of the steps (past its best, or noise; "
+            "best.pt keeps the lowest)"
+        )
+    verdict = "a plateau" if gain < PLATEAU_GAIN else "still learning"
+    return f"val loss improved {100 * gain:.1f}% over the last fifth of the steps ({verdict}: under 2% is one)"
 
 
 def summary_lines(run: Mapping[str, Any], folder: Path) -> list[str]:
@@ -253,8 +266,5 @@ def summary_lines(run: Mapping[str, Any], folder: Path) -> list[str]:
     )
     gain = last_fifth_gain(run["history"])
     if gain is not None:
-        verdict = "a plateau" if gain < PLATEAU_GAIN else "still learning"
-        lines.append(
-            f"  val loss improved {100 * gain:.1f}% over the last fifth of the steps ({verdict}: under 2% is one)"
-        )
+        lines.append("  " + _plateau_verdict(gain))
     return lines

@@ -122,7 +122,7 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
             self._world_body = body_poses(dataset, self._indices, self.frame_uids) if geometry else None
             self._located = sessions_of(dataset, self._indices) if geometry else []
             if geometry:
-                check_masks(dataset, self._indices)
+                check_masks(dataset, self._indices, self.frame_uids)
         self.channels = 3 * len(self.cameras)
         # shared memory, so set_epoch in the parent reaches persistent workers too
         self._epoch = torch.zeros(1, dtype=torch.int64).share_memory_()

@@ -47,7 +47,12 @@ class ViewCamera:
 
 
 def view_cameras(dataset: SoftPropDataset) -> tuple[ViewCamera, ...]:
-    """The dataset's external views, in its order."""
+    """The dataset's external views, in its order; ``PlacementError`` where it has none."""
+    if not dataset.views:
+        raise PlacementError(
+            f"{dataset.path}: /cameras/external lists no view, so there is nothing to place a whole-body "
+            "prediction in; add the views' calibration, or train with --target views"
+        )
     return tuple(
         ViewCamera(
             name,
@@ -92,15 +97,21 @@ def body_poses(dataset: SoftPropDataset, indices: Sequence[int], uids: Sequence[
     return found
 
 
-def check_masks(dataset: SoftPropDataset, indices: Sequence[int]) -> None:
-    """``PlacementError`` where a session of these frames stores a view's clouds without a mask."""
-    for session in dict.fromkeys(session for session, _ in sessions_of(dataset, indices)):
+def check_masks(dataset: SoftPropDataset, indices: Sequence[int], uids: Sequence[str]) -> None:
+    """``PlacementError`` naming the first of these frames (uids ``uids``) whose view has a cloud but its session
+    stores that view without a mask (a view absent from a whole session has no mask column, and needs none)."""
+    located = sessions_of(dataset, indices)
+    for session in dict.fromkeys(session for session, _ in located):
         for view in dataset.views:
-            if not set(_MASKS) & dataset.cloud_members(session, view):
-                raise PlacementError(
-                    f"{dataset.path}: /sessions/{session}/clouds/{view} stores no pixel_class or visibility mask, "
-                    "so nothing says which predicted points that view could see; train with --target views"
-                )
+            if set(_MASKS) & dataset.cloud_members(session, view):
+                continue
+            for row, (frame_session, _) in enumerate(located):
+                if frame_session == session and dataset.cloud_size(view, indices[row]) > 0:
+                    raise PlacementError(
+                        f"{dataset.path}: /sessions/{session}/clouds/{view} stores no pixel_class or visibility "
+                        f"mask, but frame {uids[row]} has a cloud there: nothing says which predicted points that "
+                        "view could see; train with --target views"
+                    )
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""Predicting with a trained run: one cloud per external view for every frame of a split part.
+"""Predicting with a trained run: one cloud per external view (or, for a ``--target body`` run, one
+whole-body cloud written as ``/views/all``) for every frame of a split part.
 
 The decoders take any number of prototype points (``points``, default the paper's 10,000), with
 the input-independent term W1 l(g) + b1 cached. Clouds go back to mm in the body frame with the

@@ -173,5 +173,17 @@ def test_a_view_stored_without_a_mask_is_refused_for_the_body_target(toy: dict[s
             for name in ("visibility", "pixel_class"):
                 if name in group:
                     del group[name]
-    with pytest.raises(PlacementError, match=r"/sessions/s01/clouds/kinect0 stores no pixel_class or visibility"):
+    with pytest.raises(PlacementError, match=r"/sessions/s01/clouds/kinect0 stores no .* frame s01/000000 has a cloud"):
         train(dataset, toy["split"], toy["root"] / "no-mask-run", BODY)
+
+
+def test_a_view_absent_from_a_whole_session_needs_no_mask_there(toy: dict[str, Any]) -> None:
+    dataset = _copy(toy, "absent-view.h5")
+    with h5py.File(dataset, "r+") as file:
+        group = file["sessions/s01/clouds/kinect0"]
+        group["present"][:] = False  # as the writer leaves a view no frame of the session captured
+        for name in ("visibility", "pixel_class"):
+            if name in group:
+                del group[name]
+    run = train(dataset, toy["split"], toy["root"] / "absent-view-run", TrainConfig(**{**BODY.__dict__, "epochs": 1}))
+    assert run["step"] > 0

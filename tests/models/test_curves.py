@@ -43,3 +43,20 @@ def test_train_says_whether_the_run_reached_a_plateau() -> None:
     assert "(a plateau: under 2% is one)" in summary_lines(run, Path("run"))[-1]
     run["history"][-1]["val_loss"] = 0.5
     assert "(still learning" in summary_lines(run, Path("run"))[-1]
+
+
+def test_a_val_loss_that_rose_over_the_last_fifth_is_reported_as_rising_not_as_a_plateau() -> None:
+    history = rows([1.0, 0.9, 0.5, 0.6, 0.7])
+    assert last_fifth_gain(history) == pytest.approx(-1.0 / 6.0)  # from 0.6 at step 400 to 0.7 after it
+    run = {
+        "history": [
+            {**row, "train_loss": 1.0, "steps": 100, "seconds": 1.0, "stopped_by_budget": False, "epoch": 1}
+            for row in history
+        ],
+        "best": {"step": 300},
+        "model": {"model": "deepsoro"},
+        "parameters": {"total": 10},
+        "knn_stored_floats": 20,
+    }
+    assert "val loss rose" in summary_lines(run, Path("run"))[-1]
+    assert last_fifth_gain(rows([1.0, 0.0, 0.0])) is None  # no loss to improve on: nothing to tell

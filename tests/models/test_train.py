@@ -224,3 +224,25 @@ def test_the_ablate_command_trains_every_setting_for_the_same_steps(tiny: dict[s
         ],
     )
     assert both.exit_code == 2 and "--epochs or --steps" in both.output
+
+
+def test_a_ctrl_c_that_stops_train_at_once_says_whether_the_run_folder_keeps_a_checkpoint(
+    tiny: dict[str, Any], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import sys
+
+    training = sys.modules["softprop_data.models.train"]  # the package's own ``train`` shadows the module's name
+
+    def interrupted(*args: Any, **kwargs: Any) -> None:
+        raise KeyboardInterrupt  # what the loop's handler raises on a second SIGINT
+
+    monkeypatch.setattr(training, "train", interrupted)
+    arguments = ["train", str(tiny["dataset"]), "--split", str(tiny["split"]), "-o", str(tmp_path / "run")]
+    before = CliRunner().invoke(main, arguments)  # before the first checkpoint
+    assert before.exit_code == 130 and "interrupted at once; nothing was written" in before.output
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "last.pt").write_bytes(b"a checkpoint")
+    after = CliRunner().invoke(main, arguments)
+    assert after.exit_code == 130
+    assert "keeps its last checkpoint; continue with --resume" in after.output
+    assert "nothing was written" not in after.output
