@@ -190,20 +190,6 @@ def workload(preset: str, scale: float) -> tuple[Path, Path]:
 # -- one setup's training pieces -----------------------------------------------------------------
 
 
-def dense_multiview_chamfer(codes: Any, decode: Any, clouds: Any, lengths: Any, present: Any, views: Any) -> Any:
-    """The loss as it was before #19: a dense Chamfer call per view."""
-    from softprop_data.models.loss import dense_chamfer_distance
-
-    total = codes.new_zeros(())
-    for position, view in enumerate(views):
-        frames = present[:, position]
-        if not bool(frames.any()):
-            continue
-        prediction = decode(view, codes[frames])
-        total = total + dense_chamfer_distance(prediction, clouds[frames, position], lengths[frames, position]).mean()
-    return total
-
-
 class Trainer:
     """One setup: its dataset, loader, network and optimiser, and the training step of models/loop.py."""
 
@@ -211,7 +197,7 @@ class Trainer:
         import torch
 
         from softprop_data.models.data import FrameDataset, make_loader
-        from softprop_data.models.loss import multiview_chamfer
+        from softprop_data.models.loss import dense_multiview_chamfer, multiview_chamfer
         from softprop_data.models.network import ModelConfig, ShapeNetwork
         from softprop_data.models.prototypes import make_prototype
 

@@ -120,6 +120,7 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
             self.geometry = geometry
             self.view_cameras: tuple[ViewCamera, ...] = view_cameras(dataset) if geometry else ()
             self._world_body = body_poses(dataset, self._indices, self.frame_uids) if geometry else None
+            self._view_world = np.stack([camera.view_world for camera in self.view_cameras]) if geometry else None
             self._located = sessions_of(dataset, self._indices) if geometry else []
             if geometry:
                 check_masks(dataset, self._indices, self.frame_uids)
@@ -222,8 +223,7 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
             "index": i,
         }
         if self._world_body is not None:
-            view_world = np.stack([camera.view_world for camera in self.view_cameras])
-            item["view_body"] = torch.from_numpy(view_world @ self._world_body[i])
+            item["view_body"] = torch.from_numpy(self._view_world @ self._world_body[i])
             item["masks"] = stored.masks
         return item
 

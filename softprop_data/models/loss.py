@@ -37,6 +37,7 @@ __all__ = [
     "batch_visible_chamfer",
     "chamfer_distance",
     "dense_chamfer_distance",
+    "dense_multiview_chamfer",
     "multiview_chamfer",
     "visible_chamfer",
 ]
@@ -102,6 +103,27 @@ def dense_chamfer_distance(prediction: torch.Tensor, truth: torch.Tensor, length
     backward_squared = squared.min(dim=1).values.masked_fill(~valid, 0).clamp_min(0)
     backward = ((backward_squared + _EPSILON).sqrt() * valid).sum(dim=1) / lengths.clamp_min(1)
     return 0.5 * forward + 0.5 * backward
+
+
+def dense_multiview_chamfer(
+    codes: torch.Tensor,
+    decode: Callable[[str, torch.Tensor], torch.Tensor],
+    clouds: torch.Tensor,
+    lengths: torch.Tensor,
+    present: torch.Tensor,
+    views: Sequence[str],
+) -> torch.Tensor:
+    """``multiview_chamfer`` as it was before issue #19: one ``dense_chamfer_distance`` call per view
+    (the baseline of ``benchmarks/bench_train.py``)."""
+    total = codes.new_zeros(())
+    for position, view in enumerate(views):
+        frames = present[:, position]
+        if bool(frames.any()):
+            distance = dense_chamfer_distance(
+                decode(view, codes[frames]), clouds[frames, position], lengths[frames, position]
+            )
+            total = total + distance.mean()
+    return total
 
 
 def multiview_chamfer(

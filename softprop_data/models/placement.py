@@ -14,7 +14,6 @@ spacing of its own k-d tree, under no gradient: the loss learns from the points,
 
 from __future__ import annotations
 
-import bisect
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -26,6 +25,7 @@ from softprop_data.format.reader import SoftPropDataset
 from softprop_data.metrics.distances import KDTree
 from softprop_data.metrics.visibility import neighbour_spacing, visible_points
 from softprop_data.models.errors import ModelError
+from softprop_data.scoring.inputs import Poses, session_of, session_poses
 
 __all__ = ["PlacementError", "Placer", "ViewCamera", "body_poses", "check_masks", "sessions_of", "view_cameras"]
 
@@ -65,25 +65,20 @@ def view_cameras(dataset: SoftPropDataset) -> tuple[ViewCamera, ...]:
 
 
 def sessions_of(dataset: SoftPropDataset, indices: Sequence[int]) -> list[tuple[str, int]]:
-    """(session id, local index) of each global index."""
-    ids = list(dataset.sessions)
-    starts = [dataset.session_range(session).start for session in ids]
-    located = []
-    for index in indices:
-        position = bisect.bisect_right(starts, index) - 1
-        located.append((ids[position], index - starts[position]))
-    return located
+    """(session id, local index) of each global index, as the scoring locates them."""
+    locate = session_of(dataset)
+    return [locate(index) for index in indices]
 
 
 def body_poses(dataset: SoftPropDataset, indices: Sequence[int], uids: Sequence[str]) -> npt.NDArray[np.float64]:
     """T_world_body (N, 4, 4) of the frames ``indices`` (uids ``uids``, for the message); identity where
     the session records no pose; ``PlacementError`` naming the first frame whose pose is invalid."""
     located = sessions_of(dataset, indices)
-    poses: dict[str, Any] = {}
+    poses: dict[str, Poses | None] = {}
     found = np.tile(np.eye(4), (len(indices), 1, 1))
     for row, (session, local) in enumerate(located):
         if session not in poses:
-            poses[session] = dataset.session_poses(session)
+            poses[session] = session_poses(dataset, session)  # read once, as the scoring reads it
         block = poses[session]
         if block is None:
             continue
@@ -93,7 +88,7 @@ def body_poses(dataset: SoftPropDataset, indices: Sequence[int], uids: Sequence[
                 "prediction cannot be placed in the views without the body's pose; train with --target views, "
                 "or leave such frames out of the split"
             )
-        found[row] = np.asarray(block[0][local], dtype=np.float64)
+        found[row] = block[0][local]
     return found
 
 

@@ -189,40 +189,13 @@ def test_ablate_trains_and_scores_one_run_per_setting_and_resumes(tiny: dict[str
 
 
 def test_the_ablate_command_trains_every_setting_for_the_same_steps(tiny: dict[str, Any], tmp_path: Path) -> None:
-    args = ["--image-res", "16", "--latent", "8", "--points", "16", "--batch-size", "4", "--predict-points", "32"]
-    ablated = CliRunner().invoke(
-        main,
-        [
-            "ablate",
-            str(tiny["dataset"]),
-            "--split",
-            str(tiny["split"]),
-            "-o",
-            str(tmp_path),
-            "--steps",
-            "3",
-            *args,
-            "--json",
-        ],
-    )
+    data = ["ablate", str(tiny["dataset"]), "--split", str(tiny["split"])]
+    args = ["--steps", "3", "--image-res", "16", "--latent", "8", "--points", "16", "--batch-size", "4"]
+    args += ["--predict-points", "32"]
+    ablated = CliRunner().invoke(main, [*data, "-o", str(tmp_path), *args, "--json"])
     assert ablated.exit_code == 0, ablated.output
     assert [row["steps"] for row in json.loads(ablated.stdout)] == [3, 3]
-    both = CliRunner().invoke(
-        main,
-        [
-            "ablate",
-            str(tiny["dataset"]),
-            "--split",
-            str(tiny["split"]),
-            "-o",
-            str(tmp_path / "b"),
-            "--steps",
-            "3",
-            "--epochs",
-            "2",
-            *args,
-        ],
-    )
+    both = CliRunner().invoke(main, [*data, "-o", str(tmp_path / "b"), *args, "--epochs", "2"])
     assert both.exit_code == 2 and "--epochs or --steps" in both.output
 
 
