@@ -1,0 +1,22 @@
+"""Published presets keep their bytes: scaled v2 presets re-simulated against goldens made before the renderer changed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from goldens import load_goldens, simulate_golden
+
+GOLDENS = Path(__file__).parents[1] / "data"
+V2_GOLDENS = load_goldens(GOLDENS / "goldens-v2.json")
+
+
+@pytest.mark.parametrize("preset", sorted(V2_GOLDENS))
+def test_a_scaled_v2_preset_writes_the_content_and_bytes_pinned_before_the_faster_renderer(
+    preset: str, tmp_path: Path
+) -> None:
+    golden = V2_GOLDENS[preset]
+    digests = simulate_golden(preset, tmp_path / f"{preset}.h5")
+    assert digests["fingerprint"] == golden["fingerprint"]
+    assert digests["content"] == golden["content"]  # truth, pixel classes, depth and colour included
+    assert digests["file"] in golden["file"]
