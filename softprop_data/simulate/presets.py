@@ -22,6 +22,7 @@ from softprop_data.simulate.programmes import Role
 from softprop_data.simulate.simulator import DEFAULT_IMAGE_SIZE, SimulationConfig, SimulationError
 
 __all__ = [
+    "BOARDS",
     "PRESETS",
     "PRESET_FIXES",
     "V2_OPTIONS",
@@ -33,10 +34,19 @@ __all__ = [
 ]
 
 BodyName = Literal["balloon", "toy", "finger"]
+Board = Literal["interp", "compose"]
+BOARDS: tuple[Board, ...] = ("interp", "compose")
+"""A v3 preset's two official boards, one per kind of test session; both share the training part."""
 # v2 frames per session: each v2 preset simulates in <= 10 minutes on 2 cores (benchmarks/bench_simulate.py)
 TOY_V2_FRAMES = 250
 BALLOON_V2_FRAMES = 230
 FINGER_V2_FRAMES = 250
+# v3 frames per session: training parts at least the paper's (toy 5,775 frames, balloon 2,666), over six sessions;
+# val and test sessions 250 frames each
+TOY_V3_TRAIN_FRAMES = 963
+BALLOON_V3_TRAIN_FRAMES = 445
+FINGER_V3_TRAIN_FRAMES = 445
+V3_EVAL_FRAMES = 250
 PRESET_FIXES = ("body", "frames", "sessions", "seed")
 V2_OPTIONS = ("fixed_cameras",)
 """Options that only a v2 preset takes."""
@@ -59,20 +69,33 @@ class Preset:
     test_sessions: tuple[str, ...]
     split_method: Literal["session"] = "session"
     paper_frames: int | None = None  # the paper's capture of the same body, for comparison
-    generation: Literal[1, 2] = 1  # 2: v2 bodies, motion programmes, cameras that ride their parts, truth
-    val_sessions: tuple[str, ...] = ()  # v2: the official split's val part
+    generation: Literal[1, 2, 3] = 1  # 2: v2 bodies, motion programmes, cameras that ride their parts, truth
+    val_sessions: tuple[str, ...] = ()  # v2, v3: the official split's val part
+    interp_sessions: tuple[str, ...] = ()  # v3: test sessions that repeat a training session's structure
+    compose_sessions: tuple[str, ...] = ()  # v3: test sessions of held-out combinations
+    session_frames: tuple[int, ...] = ()  # v3: frames of each session at full size (v1, v2: frames_per_session)
 
     @property
     def frames(self) -> int:
-        return self.sessions * self.frames_per_session
+        return sum(self.session_frames) if self.session_frames else self.sessions * self.frames_per_session
+
+    @property
+    def boards(self) -> dict[Board, tuple[str, ...]]:
+        """A v3 preset's official boards and their test sessions (none for v1 and v2: one official split)."""
+        if self.generation < 3:
+            return {}
+        return {"interp": self.interp_sessions, "compose": self.compose_sessions}
 
     @property
     def roles(self) -> tuple[Role, ...]:
-        """Each session's part in the official split: train, val or test."""
-        return tuple(
-            "test" if session in self.test_sessions else "val" if session in self.val_sessions else "train"
-            for session in self.session_ids
-        )
+        """Each session's role: train, val or test (v1, v2); train, val, interp or compose (v3)."""
+        return tuple(self._role(session) for session in self.session_ids)
+
+    def _role(self, session: str) -> Role:
+        for role, named in (("interp", self.interp_sessions), ("compose", self.compose_sessions)):
+            if session in named:
+                return role  # type: ignore[return-value]
+        return "test" if session in self.test_sessions else "val" if session in self.val_sessions else "train"
 
     @property
     def session_ids(self) -> tuple[str, ...]:
@@ -81,8 +104,13 @@ class Preset:
 
     def frames_at(self, scale: float = 1.0) -> int:
         """Total frames of the version at ``scale`` (at least one frame per session)."""
+        return sum(self.session_frames_at(scale))
+
+    def session_frames_at(self, scale: float = 1.0) -> tuple[int, ...]:
+        """Frames of each session of the version at ``scale`` (at least one each)."""
         check_scale(scale)
-        return self.sessions * max(1, round(self.frames_per_session * scale))
+        full = self.session_frames or (self.frames_per_session,) * self.sessions
+        return tuple(max(1, round(count * scale)) for count in full)
 
     def config(self, scale: float = 1.0, **overrides: Any) -> SimulationConfig:
         """The simulator configuration of this preset at ``scale``; ``overrides`` replace rendering options."""
@@ -100,15 +128,22 @@ class Preset:
             depth_size=self.depth_size,
             views=self.views,
         )
-        if self.generation == 2:
+        if self.generation >= 2:  # v3 simulates v2's bodies, Kinect and curation
             config = dataclasses.replace(config, generation=2, roles=self.roles)
+        if self.session_frames:
+            config = dataclasses.replace(config, session_frames=self.session_frames_at(scale))
         return dataclasses.replace(config, **overrides) if overrides else config
 
     def to_dict(self) -> dict[str, Any]:
         values = {**dataclasses.asdict(self), "frames": self.frames}
-        if self.generation == 1:  # a v1 preset reads as it always did
+        for name in _V3_FIELDS if self.generation < 3 else ():  # v1 and v2 presets read as they always did
+            del values[name]
+        if self.generation == 1:
             del values["generation"], values["val_sessions"]
         return values
+
+
+_V3_FIELDS = ("interp_sessions", "compose_sessions", "session_frames")
 
 
 def check_scale(scale: float) -> None:
@@ -142,6 +177,22 @@ def _v2(name: str, body: BodyName, *, frames_per_session: int, seed: int, occlud
     return dataclasses.replace(v1, sessions=7, test_sessions=("s06", "s07"), generation=2, val_sessions=("s05",))
 
 
+def _v3(name: str, body: BodyName, *, train_frames: int, seed: int, occluders: str) -> Preset:
+    """A v3 preset: v2's body, Kinect and curation over eleven sessions: s01-s06 train, s07 val, s08-s09 interp
+    and s10-s11 compose (the test parts of its two boards)."""
+    v2 = _v2(name, body, frames_per_session=train_frames, seed=seed, occluders=occluders)
+    return dataclasses.replace(
+        v2,
+        sessions=11,
+        test_sessions=(),
+        generation=3,
+        val_sessions=("s07",),
+        interp_sessions=("s08", "s09"),
+        compose_sessions=("s10", "s11"),
+        session_frames=(train_frames,) * 6 + (V3_EVAL_FRAMES,) * 5,
+    )
+
+
 _HANDS = "1 to 3 hands with forearms per session (compliant deformation)"
 _FREE = "none (free deformation)"
 _CONTACTS = "1 to 3 contacts at once: palms with forearms, fingertips, a flat tool (compliant deformation)"
@@ -156,6 +207,9 @@ PRESETS: dict[str, Preset] = {
         _v2("toy-v2", "toy", frames_per_session=TOY_V2_FRAMES, seed=22, occluders=_FREE),
         _v2("balloon-v2", "balloon", frames_per_session=BALLOON_V2_FRAMES, seed=21, occluders=_CONTACTS),
         _v2("finger-v2", "finger", frames_per_session=FINGER_V2_FRAMES, seed=23, occluders=_PROBE),
+        _v3("toy-v3", "toy", train_frames=TOY_V3_TRAIN_FRAMES, seed=32, occluders=_FREE),
+        _v3("balloon-v3", "balloon", train_frames=BALLOON_V3_TRAIN_FRAMES, seed=31, occluders=_CONTACTS),
+        _v3("finger-v3", "finger", train_frames=FINGER_V3_TRAIN_FRAMES, seed=33, occluders=_PROBE),
     )
 }
 
@@ -199,8 +253,8 @@ def requested_config(
     (``fixed_cameras``) need a v2 preset.
     """
     v2_options = [f"--{name.replace('_', '-')}" for name in V2_OPTIONS if name in given]
-    if v2_options and (preset is None or get_preset(preset).generation != 2):
-        v2 = [name for name in PRESETS if PRESETS[name].generation == 2]
+    if v2_options and (preset is None or get_preset(preset).generation < 2):
+        v2 = [name for name in PRESETS if PRESETS[name].generation >= 2]
         if preset is None:
             what, instead = "it needs a v2 preset", f"give --preset {' or '.join(v2)}"
         else:

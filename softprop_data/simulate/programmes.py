@@ -7,8 +7,10 @@ session's own time scale, saturated into [-1, 1] with ``tanh``. Knot times and v
 their own seeded streams, so a scaled (shorter) session is a prefix of the full one.
 
 What each session does (which contacts, where, which limbs move) is drawn from its **role**:
-training and val sessions come from the same family; a test session combines, within the
-training range of every degree of freedom, things that no training session combines. The rules
+training and val sessions come from the same family; a test (v2) or compose (v3) session combines,
+within the training range of every degree of freedom, things that no training session combines; an
+interp session (v3) repeats the structure of one training session (its ``template``: the same
+moving groups, contact kinds and quadrants) with a programme drawn from seeds of its own. The rules
 are in ``docs/presets.md``; ``Programme.to_metadata()`` is the JSON stored per session.
 """
 
@@ -20,10 +22,13 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["ROLES", "Programme", "Role", "SmoothProcess", "draw_programme"]
+__all__ = ["HELD_OUT_ROLES", "ROLES", "TEST_ROLES", "Programme", "Role", "SmoothProcess", "draw_programme"]
 
-Role = Literal["train", "val", "test"]
-ROLES: tuple[Role, ...] = ("train", "val", "test")
+Role = Literal["train", "val", "test", "interp", "compose"]
+ROLES: tuple[Role, ...] = ("train", "val", "test", "interp", "compose")
+HELD_OUT_ROLES: tuple[Role, ...] = ("test", "compose")
+"""Roles drawn by the held-out-combination rules: v2's test sessions and v3's compose sessions."""
+TEST_ROLES: tuple[Role, ...] = ("test", "interp", "compose")
 FloatArray = npt.NDArray[np.float64]
 
 ZONES = ("front", "right", "back", "left")  # balloon quadrants; front faces the first Kinect (-y)
@@ -72,6 +77,7 @@ class Programme:
     time_scale_s: float
     params: dict[str, Any]
     channels: dict[str, Channel] = field(default_factory=dict)
+    repeats: str | None = None  # interp: the id of the training session whose structure it repeats
 
     def at(self, time_s: float) -> dict[str, FloatArray]:
         """Every channel's value at ``time_s`` seconds into the session."""
@@ -82,6 +88,7 @@ class Programme:
         return {
             "generation": 2,
             "role": self.role,
+            **({"repeats": self.repeats} if self.repeats is not None else {}),
             "process": "cubic Hermite spline through Gaussian knots at jittered intervals, tanh-saturated",
             "time_scale_s": round(self.time_scale_s, 4),
             **self.params,
@@ -111,24 +118,42 @@ class _Drawer:
         self.channels[name] = Channel(process, amplitude, offset)
 
 
-def draw_programme(body: str, seed: int, session: int, role: Role, duration_s: float) -> Programme:
-    """Session ``session``'s programme for ``body``, drawn for its ``role`` (deterministic in the arguments)."""
+def draw_programme(
+    body: str, seed: int, session: int, role: Role, duration_s: float, template: Programme | None = None
+) -> Programme:
+    """Session ``session``'s programme for ``body``, drawn for its ``role`` (deterministic in the arguments).
+
+    An ``interp`` session needs its ``template``, a training session's programme: it takes that session's
+    structure (``params``: moving groups, contact kinds and quadrants, contact zone and bend regime) and draws
+    everything else from its own seeds.
+    """
+    if (role == "interp") != (template is not None):
+        raise ValueError("an interp session, and only one, repeats a training session: give its template")
     rng = np.random.default_rng([seed, 9, session])
     time_scale = float(rng.uniform(1.0, 2.5))
     drawer = _Drawer(seed, session, max(duration_s, 1.0), time_scale)
-    params = {"balloon": _balloon, "toy": _toy, "finger": _finger}[body](rng, role, session, drawer)
+    structure = None if template is None else template.params
+    params = {"balloon": _balloon, "toy": _toy, "finger": _finger}[body](rng, role, session, drawer, structure)
     return Programme(body, role, time_scale, params, drawer.channels)
 
 
-def _balloon(rng: np.random.Generator, role: Role, session: int, drawer: _Drawer) -> dict[str, Any]:
+def _balloon(
+    rng: np.random.Generator, role: Role, session: int, drawer: _Drawer, structure: dict[str, Any] | None
+) -> dict[str, Any]:
     """1 to 3 contacts; training and val keep a session's contacts on one half (two adjacent quadrants),
-    with at most two contact kinds; a test session presses from opposite quadrants, with all three kinds."""
-    count = int(rng.integers(2, 4)) if role == "test" else int(rng.integers(1, 4))
+    with at most two contact kinds; a held-out session presses from opposite quadrants, with all three kinds;
+    an interp session has its template's contacts (kinds and quadrants)."""
+    held_out = role in HELD_OUT_ROLES
+    count = int(rng.integers(2, 4)) if held_out else int(rng.integers(1, 4))
     first = int(rng.integers(0, 4))
     pair = [int(kind) for kind in rng.choice(len(CONTACT_KINDS), size=2, replace=False)]
     if role == "train":  # training covers every count, quadrant and kind: the session's index cycles them
         count, first, pair = 1 + session % 3, session % 4, [session % 3, (session + 1) % 3]
-    if role == "test":
+    if structure is not None:
+        zones = [str(contact["zone"]) for contact in structure["contacts"]]
+        kinds = [str(contact["kind"]) for contact in structure["contacts"]]
+        count = len(zones)
+    elif held_out:
         zones = [ZONES[(first + 2 * (index % 2)) % 4] for index in range(count)]  # across the balloon
         kinds = [CONTACT_KINDS[(session + index) % 3] for index in range(count)]
         if count == 3:
@@ -157,15 +182,20 @@ def _balloon(rng: np.random.Generator, role: Role, session: int, drawer: _Drawer
     return {"contacts": contacts, "squash_axis": [round(float(v), 4) for v in _unit(rng, up_bias=2.0)]}
 
 
-def _toy(rng: np.random.Generator, role: Role, session: int, drawer: _Drawer) -> dict[str, Any]:
+def _toy(
+    rng: np.random.Generator, role: Role, session: int, drawer: _Drawer, structure: dict[str, Any] | None
+) -> dict[str, Any]:
     """Training and val move two or three of the six groups through their full range (the rest hold still,
-    drifting a little); a test session moves five or six groups at once."""
-    size = (6 if session % 2 == 0 else 5) if role == "test" else int(rng.integers(2, 4))
+    drifting a little); a held-out session moves five or six groups at once; an interp session moves its
+    template's groups."""
+    size = (6 if session % 2 == 0 else 5) if role in HELD_OUT_ROLES else int(rng.integers(2, 4))
     order = [int(group) for group in rng.permutation(len(TOY_GROUPS))]
     if role == "train":  # training covers every group: the session's index picks two groups first
         first = [session % len(TOY_GROUPS), (session + 4) % len(TOY_GROUPS)]
         order = first + [group for group in order if group not in first]
     active = sorted(TOY_GROUPS[group] for group in order[:size])
+    if structure is not None:
+        active = [str(group) for group in structure["active"]]
     rest = 0.12
     for limb in TOY_GROUPS[:4]:
         dims = 4 if limb.startswith("arm") else 3  # arms: swing, raise, twist, bend; legs: swing, spread, bend
@@ -176,12 +206,17 @@ def _toy(rng: np.random.Generator, role: Role, session: int, drawer: _Drawer) ->
     return {"active": active, "still_amplitude": rest}
 
 
-def _finger(rng: np.random.Generator, role: Role, session: int, drawer: _Drawer) -> dict[str, Any]:
+def _finger(
+    rng: np.random.Generator, role: Role, session: int, drawer: _Drawer, structure: dict[str, Any] | None
+) -> dict[str, Any]:
     """Training and val: a contact on the proximal half with any bend, or on the distal half of a little-bent
-    finger; a test session presses the distal half of a strongly bent, twisted finger."""
+    finger; a held-out session presses the distal half of a strongly bent, twisted finger; an interp session
+    has its template's contact zone and bend regime."""
     family = [("proximal", "strong"), ("distal", "mild"), ("proximal", "mild")]
     drawn = family[int(rng.integers(0, 3))]
-    zone, regime = ("distal", "strong") if role == "test" else family[session % 3] if role == "train" else drawn
+    zone, regime = ("distal", "strong") if role in HELD_OUT_ROLES else family[session % 3] if role == "train" else drawn
+    if structure is not None:
+        zone, regime = str(structure["contact_zone"]), str(structure["bend_regime"])
     low, high = (0.45, 1.0) if regime == "strong" else (0.0, 0.55)
     drawer.add("pressure", [high - low], [high + low - 1.0])  # (value + 1) / 2 spans [low, high]
     drawer.add("twist", [float(rng.uniform(0.5, 1.0))], slowness=1.5)

@@ -127,6 +127,7 @@ class SimulationConfig:
     generation: Literal[1, 2] = 1  # 2: the v2 bodies and motion programmes (softprop_data.simulate.programmes)
     roles: tuple[Role, ...] = ()  # generation 2: each session's role (train, val, test); empty: all train
     fixed_cameras: bool = False  # generation 2: internal cameras stay at their rest pose (an ablation)
+    session_frames: tuple[int, ...] = ()  # generation 2: frames of each session (summing to frames); empty: equal
 
     def check(self) -> None:
         """Raise ``SimulationError`` naming the bad option."""
@@ -157,6 +158,22 @@ class SimulationConfig:
             raise SimulationError(
                 f"roles {self.roles} must give one of {', '.join(ROLES)} for each of the {self.sessions} sessions"
             )
+        if "interp" in self.roles and "train" not in self.roles:
+            raise SimulationError("an interp session repeats a training session; give at least one train role")
+        self._check_session_frames()
+
+    def _check_session_frames(self) -> None:
+        if not self.session_frames:
+            return
+        if self.generation == 1:
+            raise SimulationError("session_frames is a generation-2 option; set generation=2 (a v2 or v3 preset)")
+        if len(self.session_frames) != self.sessions or min(self.session_frames) < 1:
+            raise SimulationError(
+                f"session_frames {self.session_frames} must give at least one frame for each of the "
+                f"{self.sessions} sessions"
+            )
+        if sum(self.session_frames) != self.frames:
+            raise SimulationError(f"session_frames {self.session_frames} must sum to frames ({self.frames})")
 
     def to_dict(self) -> dict[str, Any]:
         """Every option; the generation-2 ones only when set, so a v1 configuration hashes as it always did."""
@@ -171,7 +188,7 @@ class SimulationConfig:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode("utf-8")).hexdigest()
 
 
-_GENERATION_2_FIELDS = ("generation", "roles", "fixed_cameras")
+_GENERATION_2_FIELDS = ("generation", "roles", "fixed_cameras", "session_frames")
 _DEFAULTS = {
     item.name: item.default for item in dataclasses.fields(SimulationConfig) if item.name in _GENERATION_2_FIELDS
 }
@@ -193,16 +210,11 @@ class Simulation:
         v2 = config.generation == 2
         self.body: SoftBody = (make_body_v2 if v2 else make_body)(config.body, config.seed)
         self.operators: list[Operator] = make_operators(np.random.default_rng([config.seed, 1]), config.sessions)
-        self.frame_counts = frame_counts(config.frames, config.sessions)
-        train: Role = "train"
-        roles = config.roles or (train,) * config.sessions
+        self.frame_counts = list(config.session_frames) or frame_counts(config.frames, config.sessions)
         self.programmes: list[Programme] | None = None
         self._kinect = KinectModel() if v2 else None  # v2: the more real Kinect, CPU-independent hits
         if v2:
-            self.programmes = [
-                draw_programme(config.body, config.seed, index, roles[index], count / config.rate_hz)
-                for index, count in enumerate(self.frame_counts)
-            ]
+            self.programmes = self._draw_programmes()
         width, height = config.image_size
         self.cameras = tuple(
             InternalCamera(
@@ -232,6 +244,27 @@ class Simulation:
         )
         self.normalization = Normalization.enclosing(self.body.rest.vertices, margin=1.25)
         self._background = self.body.background()
+
+    def _draw_programmes(self) -> list[Programme]:
+        """Each session's programme; an interp session repeats a training session's structure (its template:
+        training sessions drawn without replacement from the seed, cycling when interp sessions outnumber them)."""
+        config = self.config
+        train: Role = "train"
+        roles = config.roles or (train,) * config.sessions
+        duration = [count / config.rate_hz for count in self.frame_counts]
+
+        def drawn(index: int, template: Programme | None = None) -> Programme:
+            return draw_programme(config.body, config.seed, index, roles[index], duration[index], template)
+
+        programmes = {index: drawn(index) for index, role in enumerate(roles) if role != "interp"}
+        training = [index for index, role in enumerate(roles) if role == "train"]
+        order = np.random.default_rng([config.seed, 10]).permutation(training).tolist()
+        interp = [index for index, role in enumerate(roles) if role == "interp"]
+        for position, index in enumerate(interp):
+            template = order[position % len(order)]
+            programmes[index] = drawn(index, programmes[template])
+            programmes[index].repeats = self.session_ids[template]
+        return [programmes[index] for index in range(config.sessions)]
 
     # -- description ----------------------------------------------------------------------
 
