@@ -15,10 +15,10 @@ import numpy.typing as npt
 from softprop_data._atomic import check_output_folder, refuse_existing, refuse_same_file
 from softprop_data.baselines.errors import BaselineError
 from softprop_data.baselines.knn import KnnModel, fit_knn
-from softprop_data.baselines.rest import rest_predictions, rest_shape
+from softprop_data.baselines.rest import check_poses, rest_shape
 from softprop_data.features import thumbnail_features
 from softprop_data.format.reader import SoftPropDataset, open_dataset
-from softprop_data.scoring.submission import SubmissionInfo, SubmissionWriter
+from softprop_data.scoring.submission import ALL_VIEWS, SubmissionInfo, SubmissionWriter
 from softprop_data.splits import check_manifest, cited_fingerprint, manifest_sha256, read_manifest
 
 __all__ = ["BASELINES", "BaselineError", "BaselineRun", "run_baseline"]
@@ -77,10 +77,11 @@ def run_baseline(
         start = time.perf_counter()
         predictions: Iterator[Clouds]
         if name == "rest":
+            check_poses(dataset, [dataset.index_of(uid) for uid in targets])
             rest = rest_shape(dataset)
-            views = list(dataset.views)
-            predictions = rest_predictions(dataset, rest, [dataset.index_of(uid) for uid in targets])
-            stored_floats = rest.stored_floats
+            views = [ALL_VIEWS]  # one whole body, which score places in each view by the pose
+            predictions = ({ALL_VIEWS: rest} for _ in targets)
+            stored_floats = int(rest.size)
         else:
             model = fit_knn(dataset, train, dims, progress)
             views = list(dataset.views)

@@ -1,4 +1,4 @@
-"""Published presets keep their bytes: scaled v2 presets re-simulated against goldens made before the renderer changed."""
+"""Presets keep their bytes: scaled v2 presets simulated against goldens made before the renderer changed."""
 
 from __future__ import annotations
 
