@@ -69,8 +69,9 @@ def content_digest(path: Path) -> str:
     return digest.hexdigest()
 
 
-def simulate_golden(preset: str, destination: Path) -> dict[str, str]:
-    """Simulate ``preset`` at the golden scale into ``destination``; its three digests."""
+def simulate_golden(preset: str, destination: Path, workers: int = 1) -> dict[str, str]:
+    """Simulate ``preset`` at the golden scale into ``destination`` (sessions rendered in ``workers`` processes);
+    its three digests."""
     import softprop_data
     from softprop_data.format.reader import open_dataset
     from softprop_data.simulate import simulate
@@ -80,7 +81,7 @@ def simulate_golden(preset: str, destination: Path) -> dict[str, str]:
     os.environ["SOURCE_DATE_EPOCH"] = GOLDEN_EPOCH
     softprop_data.__version__ = GOLDEN_VERSION
     try:
-        simulate(PRESETS[preset].config(GOLDEN_SCALE), destination, overwrite=True)
+        simulate(PRESETS[preset].config(GOLDEN_SCALE), destination, overwrite=True, workers=workers)
     finally:
         if saved[0] is None:
             del os.environ["SOURCE_DATE_EPOCH"]

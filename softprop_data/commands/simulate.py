@@ -112,6 +112,12 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
     is_flag=True,
     help="v2 presets only: keep each internal camera at its rest pose instead of riding its part (an ablation).",
 )
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=None,
+    help="hdf5: processes rendering sessions (the same bytes whatever the count)  [default: the usable CPUs]",
+)
 @overwrite_option()
 @json_option("Print what was written as a JSON object.")
 def simulate(
@@ -130,11 +136,13 @@ def simulate(
     image_encoding: str,
     truth: bool,
     fixed_cameras: bool,
+    workers: int | None,
     overwrite: bool,
     as_json: bool,
 ) -> None:
     """Simulate a soft body with internal cameras and outside depth cameras (or a canonical --preset)."""
     from softprop_data.simulate import simulate as run_simulation
+    from softprop_data.simulate.parallel import usable_cpus
     from softprop_data.simulate.presets import Rendering, SimulationUsageError, requested_config
 
     rendering = Rendering(views=views, image_size=(image_size, image_size), depth_size=depth_size, fov_deg=fov_deg)
@@ -160,6 +168,7 @@ def simulate(
         overwrite=overwrite,
         truth=truth,
         image_encoding=image_encoding,
+        workers=usable_cpus() if workers is None else workers,
         progress=progress(f"simulate {config.body}", config.frames)
         if fmt == "hdf5"
         else progress(f"export {config.body}", None, "message"),

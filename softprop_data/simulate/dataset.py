@@ -9,6 +9,8 @@ from pathlib import Path
 from softprop_data.format.truth import SensorClockTruth
 from softprop_data.format.truth import write_clock_truth as write_clock_truth_file
 from softprop_data.format.writer import DatasetWriter
+from softprop_data.records.dataset import Frame
+from softprop_data.simulate.parallel import ParallelSessions
 from softprop_data.simulate.simulator import Simulation
 
 __all__ = ["CLOCK_TRUTH_FILE", "write_clock_truth", "write_dataset"]
@@ -24,8 +26,10 @@ def write_dataset(
     truth: bool = False,
     overwrite: bool = False,
     progress: Callable[[int], None] | None = None,
+    workers: int = 1,
 ) -> Path:
-    """Simulate every session into ``path``, atomically.
+    """Simulate every session into ``path``, atomically; ``workers`` > 1 renders sessions in that many
+    processes (:mod:`softprop_data.simulate.parallel`), which writes the same bytes.
 
     With ``truth`` the dataset carries, per frame, the noiseless deformed body (``/sessions/{s}/truth``,
     vertices of ``/body/rest_shape`` and ``rest_faces``) and, per view, the exact pixel classes
@@ -46,18 +50,25 @@ def write_dataset(
         overwrite=overwrite,
     )
     with writer:
-        _write_sessions(simulation, writer, truth, progress)
+        if workers > 1 and simulation.config.sessions > 1:
+            with ParallelSessions(simulation.config, truth, workers) as parallel:
+                _write_sessions(simulation, writer, parallel.frames, progress)
+        else:
+            _write_sessions(simulation, writer, lambda index: simulation.frames(index, truth), progress)
     return destination
 
 
 def _write_sessions(
-    simulation: Simulation, writer: DatasetWriter, truth: bool, progress: Callable[[int], None] | None
+    simulation: Simulation,
+    writer: DatasetWriter,
+    frames: Callable[[int], Iterator[Frame]],
+    progress: Callable[[int], None] | None,
 ) -> None:
-    """Every session through ``writer``; its own function so that no session's HDF5 objects are still
-    referenced when the writer closes the file (open objects change the bytes HDF5 writes)."""
+    """Every session's ``frames(index)`` through ``writer``; its own function so that no session's HDF5 objects
+    are still referenced when the writer closes the file (open objects change the bytes HDF5 writes)."""
     for index in range(simulation.config.sessions):
         with writer.session(simulation.session_info(index)) as session:
-            for frame in simulation.frames(index, truth):
+            for frame in frames(index):
                 session.append(frame)
                 if progress is not None:
                     progress(1)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -109,12 +109,18 @@ def vertex_normals(mesh: TriangleMesh) -> FloatArray:
     return np.asarray(total / np.where(length > 0.0, length, 1.0)[:, None])
 
 
+SMALL_MESH_FACES = 64
+"""Meshes with at most this many faces (the curtain, the tag plates) are intersected face by face, with each
+face's corners as scalars: the same operations in the same order as the per-ray gathers, without the gathers."""
+
+
 def exact_hits(
     meshes: list[TriangleMesh],
     hits: dict[str, npt.NDArray[Any]],
     origins: FloatArray,
     directions: FloatArray,
     surface: bool = True,
+    normals: Callable[[int], FloatArray] | None = None,
 ) -> dict[str, npt.NDArray[Any]]:
     """``hits`` (a cast's result) with ``t_hit``, ``primitive_uvs`` and ``primitive_normals`` recomputed.
 
@@ -124,57 +130,102 @@ def exact_hits(
     edges, so a ray through a shared edge shades the same whichever triangle Embree picks (pixel
     centres of a camera on a symmetry axis of a surface of revolution hit edges often). The sign
     does not matter: renders use |cosine|. ``surface=False`` skips uvs and normals (left 0). A ray
-    whose triangle turns out parallel to it (never, in practice) is reported as a miss.
+    whose triangle turns out parallel to it (never, in practice) is reported as a miss. ``normals(i)``
+    gives mesh i's vertex normals where the caller keeps them (default: computed here).
+
+    Every quantity is the same element-wise float64 expression whichever way its operands are laid out
+    (gathered per ray, or one face's corners as scalars; rays with one origin take it as a scalar), so the
+    bits do not depend on the layout.
     """
     geometry = hits["geometry_ids"]
     primitive = hits["primitive_ids"].astype(np.int64)
     count = len(geometry)
-    t = np.zeros(count)
-    uv = np.zeros((count, 2))
-    normal = np.zeros((count, 3))
+    out = _HitArrays(np.zeros(count), np.zeros((count, 2)), np.zeros((count, 3)))
     geometry_out = geometry.copy()
     origins = np.asarray(origins, dtype=np.float64)
-    directions = np.asarray(directions, dtype=np.float64)
+    rays_d = _components(np.asarray(directions, dtype=np.float64))
+    one_origin = origins.ndim == 2 and len(origins) > 0 and origins.strides[0] == 0  # camera rays: broadcast
+    rays_o: Vector = tuple(origins[0]) if one_origin else _components(origins)
     for index, mesh in enumerate(meshes):
         rays = np.flatnonzero(geometry == index)
         if len(rays) == 0:
             continue
-        corners = mesh.faces[primitive[rays]]
-        columns = _components(np.asarray(mesh.vertices, dtype=np.float64))
-        v0, v1, v2 = (_gather(columns, corners[:, k]) for k in range(3))
-        e1, e2 = _minus(v1, v0), _minus(v2, v0)
-        d = _components(directions[rays])
-        p = _cross(d, e2)
-        det = _dot(e1, p)
-        parallel = det == 0.0
-        inverse = 1.0 / np.where(parallel, 1.0, det)
-        s = _minus(_components(origins[rays]), v0)
-        q = _cross(s, e1)
-        t[rays] = _dot(e2, q) * inverse
+        smooth = None
         if surface:
-            uv[rays, 0] = _dot(s, p) * inverse
-            uv[rays, 1] = _dot(d, q) * inverse
-            u, v = uv[rays, 0], uv[rays, 1]
-            w = 1.0 - u - v
-            smooth = _components(vertex_normals(mesh))
-            n0, n1, n2 = (_gather(smooth, corners[:, k]) for k in range(3))
-            n = (
-                w * n0[0] + u * n1[0] + v * n2[0],
-                w * n0[1] + u * n1[1] + v * n2[1],
-                w * n0[2] + u * n1[2] + v * n2[2],
-            )
-            length = np.sqrt(_dot(n, n))
-            length = np.where(length > 0.0, length, 1.0)
-            normal[rays] = np.column_stack([n[0] / length, n[1] / length, n[2] / length])
-        geometry_out[rays[parallel]] = _MISS
-        t[rays[parallel]] = 0.0
+            smooth = _components(vertex_normals(mesh) if normals is None else normals(index))
+        columns = _components(np.asarray(mesh.vertices, dtype=np.float64))
+        if len(mesh.faces) <= SMALL_MESH_FACES:
+            faces = primitive[rays]
+            present = np.flatnonzero(np.bincount(faces, minlength=len(mesh.faces)))
+            groups = [(rays[faces == face], mesh.faces[face]) for face in present]
+        else:
+            groups = [(rays, mesh.faces[primitive[rays]])]
+        for selected, corners in groups:
+            d = _gather(rays_d, selected)
+            o = rays_o if one_origin else _gather(rays_o, selected)
+            parallel = _intersect(out, selected, corners, columns, d, o, smooth)
+            geometry_out[selected[parallel]] = _MISS
+            out.t[selected[parallel]] = 0.0
     return {
-        "t_hit": t,
+        "t_hit": out.t,
         "geometry_ids": geometry_out,
         "primitive_ids": hits["primitive_ids"],
-        "primitive_uvs": uv,
-        "primitive_normals": normal,
+        "primitive_uvs": out.uv,
+        "primitive_normals": out.normal,
     }
+
+
+class _HitArrays(NamedTuple):
+    t: FloatArray
+    uv: FloatArray
+    normal: FloatArray
+
+
+def _corner(columns: Vector, corners: npt.NDArray[Any], k: int) -> Vector:
+    """Corner ``k`` of each hit triangle: gathered per ray ((n, 3) ``corners``) or one face's, as scalars."""
+    if corners.ndim == 1:
+        vertex = int(corners[k])
+        return columns[0][vertex], columns[1][vertex], columns[2][vertex]
+    return _gather(columns, corners[:, k])
+
+
+def _intersect(
+    out: _HitArrays,
+    rays: npt.NDArray[np.intp],
+    corners: npt.NDArray[Any],
+    columns: Vector,
+    d: Vector,
+    o: Vector,
+    smooth: Vector | None,
+) -> npt.NDArray[np.bool_]:
+    """Moller-Trumbore of ``rays`` against their triangles (``corners``), into ``out``; where a triangle is
+    parallel to its ray."""
+    v0, v1, v2 = (_corner(columns, corners, k) for k in range(3))
+    e1, e2 = _minus(v1, v0), _minus(v2, v0)
+    p = _cross(d, e2)
+    det = _dot(e1, p)
+    parallel = np.asarray(det == 0.0)
+    inverse = 1.0 / np.where(parallel, 1.0, det)
+    s = _minus(o, v0)
+    q = _cross(s, e1)
+    out.t[rays] = _dot(e2, q) * inverse
+    if smooth is None:
+        return parallel
+    u = _dot(s, p) * inverse
+    v = _dot(d, q) * inverse
+    out.uv[rays, 0], out.uv[rays, 1] = u, v
+    w = 1.0 - u - v
+    n0, n1, n2 = (_corner(smooth, corners, k) for k in range(3))
+    n = (
+        w * n0[0] + u * n1[0] + v * n2[0],
+        w * n0[1] + u * n1[1] + v * n2[1],
+        w * n0[2] + u * n1[2] + v * n2[2],
+    )
+    length = np.sqrt(_dot(n, n))
+    length = np.where(length > 0.0, length, 1.0)
+    for axis in range(3):
+        out.normal[rays, axis] = n[axis] / length
+    return parallel
 
 
 def projector_shadow(
@@ -222,7 +273,8 @@ def _binomial_filter(field: FloatArray, order: int) -> FloatArray:
         size = out.shape[axis]
         total = np.zeros_like(out)
         for k, weight in enumerate(weights):
-            total = total + weight * np.take(padded, np.arange(k, k + size), axis=axis)
+            window = padded[k : k + size] if axis == 0 else padded[:, k : k + size]
+            total += weight * window
         out = total / (2.0**order * gain)
     return out
 

@@ -19,7 +19,14 @@ from softprop_data._open3d import open3d
 from softprop_data.records.dataset import PixelClass
 from softprop_data.simulate.bodies import TagSpec
 from softprop_data.simulate.geometry import transform_points
-from softprop_data.simulate.kinect import KinectModel, dot_rows, exact_hits, kinect_depth, projector_shadow
+from softprop_data.simulate.kinect import (
+    KinectModel,
+    dot_rows,
+    exact_hits,
+    kinect_depth,
+    projector_shadow,
+    vertex_normals,
+)
 from softprop_data.simulate.meshes import TriangleMesh
 
 __all__ = [
@@ -151,6 +158,14 @@ class FrameScene:
         self._scene = _scene(self.meshes)
         self._without_occluders: Any = None
         self._body_only: Any = None
+        self._normals: dict[int, FloatArray] = {}
+
+    def normals(self, index: int) -> FloatArray:
+        """Mesh ``index``'s vertex normals (:func:`~softprop_data.simulate.kinect.vertex_normals`), computed once
+        per frame: the internal cameras and every view read the same."""
+        if index not in self._normals:
+            self._normals[index] = vertex_normals(self.meshes[index])
+        return self._normals[index]
 
     def cast(self, origins: FloatArray, directions: FloatArray) -> dict[str, npt.NDArray[Any]]:
         return _cast(self._scene, origins, directions)
@@ -188,7 +203,7 @@ def render_internal(
     ray_z = np.concatenate([ray[2] for ray in rays])
     hits = scene.cast_inside(origins, directions)
     if exact:
-        hits = exact_hits(scene.meshes[:1], hits, origins, directions)
+        hits = exact_hits(scene.meshes[:1], hits, origins, directions, normals=scene.normals)
     hit = hits["geometry_ids"] == 0
     faces = scene.body.faces
     image = np.zeros((len(origins), 3))
@@ -346,17 +361,21 @@ def render_external(
     max_points: int,
     with_classes: bool = False,
     kinect: KinectModel | None = None,
+    cloud_only: bool = False,
 ) -> ExternalRender:
     """One Kinect-like capture of the scene from the view T_world_view.
 
     ``with_classes`` also classifies every depth pixel (:func:`_pixel_classes`); it casts rays again
     but draws nothing from ``rng``, so the capture itself is the same with or without it.
     ``kinect`` (v2): the sensor model of :class:`KinectModel` and exact hit geometry instead of
-    ``noise`` and Embree's distances (:func:`_render_external_v2`); None keeps v1 as it was.
+    ``noise`` and Embree's distances (:func:`_render_external_v2`); None keeps v1 as it was. ``cloud_only`` (v2):
+    the depth image is not wanted, only the cloud and the pixel classes (a dataset's frame), so the projector's
+    shadow is tested only at the body's pixels and their 8 neighbours, all that the cloud and its curation read of
+    the depth; elsewhere ``depth`` may then hold a return that the shadow would have removed.
     """
     if kinect is not None:
         return _render_external_v2(
-            scene, outer_color, intrinsics, resolution, world_view, rng, kinect, max_points, with_classes
+            scene, outer_color, intrinsics, resolution, world_view, rng, kinect, max_points, with_classes, cloud_only
         )
     width, height = resolution
     body_view = np.linalg.inv(scene.world_body) @ world_view
@@ -395,6 +414,7 @@ def _render_external_v2(
     model: KinectModel,
     max_points: int,
     with_classes: bool,
+    cloud_only: bool = False,
 ) -> ExternalRender:
     """The v2 capture: only Embree's hit triangles are used; every quantity is recomputed in float64
     and rounded (depth to mm, colour to uint8) from there, so the same seed gives the same capture on
@@ -402,7 +422,7 @@ def _render_external_v2(
     width, height = resolution
     body_view = np.linalg.inv(scene.world_body) @ world_view
     origins, directions, ray_z = camera_rays(intrinsics, width, height, body_view)
-    hits = exact_hits(scene.meshes, scene.cast(origins, directions), origins, directions)
+    hits = exact_hits(scene.meshes, scene.cast(origins, directions), origins, directions, normals=scene.normals)
     geometry = hits["geometry_ids"].astype(np.int64)
     geometry[hits["geometry_ids"] == _MISS] = -1
     hit = geometry >= 0
@@ -410,10 +430,11 @@ def _render_external_v2(
     facing = np.abs(dot_rows(hits["primitive_normals"], directions))
 
     projector = transform_points(body_view, np.array([model.projector_offset_mm], dtype=np.float64))[0]
-    points = origins[hit] + directions[hit] * distance[hit, None]
+    lit = hit & _body_neighbourhood(geometry == 0, resolution) if cloud_only else hit
+    points = origins[lit] + directions[lit] * distance[lit, None]
     shadowed = np.zeros(len(geometry), dtype=bool)
-    triangles = (hits["geometry_ids"][hit], hits["primitive_ids"][hit])
-    shadowed[hit] = projector_shadow(scene.cast, scene.meshes, points, triangles, projector, model.shadow_tolerance_mm)
+    triangles = (hits["geometry_ids"][lit], hits["primitive_ids"][lit])
+    shadowed[lit] = projector_shadow(scene.cast, scene.meshes, points, triangles, projector, model.shadow_tolerance_mm)
     depth, valid = kinect_depth(distance * ray_z, facing, hit, shadowed, resolution, rng, model)
 
     pixel_angle = 1.0 / float(intrinsics[0, 0])
@@ -423,6 +444,18 @@ def _render_external_v2(
     rays = (origins, directions)
     measured = (resolution, geometry, valid, depth, color, intrinsics, body_view, rng, max_points, with_classes)
     return _capture(scene, rays, *measured, curated=True)
+
+
+def _body_neighbourhood(body: npt.NDArray[np.bool_], resolution: tuple[int, int]) -> npt.NDArray[np.bool_]:
+    """The body's pixels and their 8 neighbours (flat): the depth that a v2 cloud and its curation read (the
+    jump-edge test compares each body pixel with its 8 neighbours; the rest is the body's own pixels)."""
+    width, height = resolution
+    padded = np.pad(body.reshape(height, width), 1)
+    near = np.zeros((height, width), dtype=bool)
+    for dr in (0, 1, 2):
+        for dc in (0, 1, 2):
+            near |= padded[dr : dr + height, dc : dc + width]
+    return near.reshape(-1)
 
 
 def _capture(

@@ -28,6 +28,7 @@ def simulate(
     truth: bool = False,
     image_encoding: str = "raw",
     progress: Callable[[int], None] | None = None,
+    workers: int = 1,
 ) -> Path:
     """Simulate ``config`` into ``output``; an existing output is refused unless ``overwrite``.
 
@@ -36,7 +37,8 @@ def simulate(
     pixel classes (body / occluder / background). The other formats write the streams a real rig
     would have recorded, with a mapping file beside them and the exact stamps and capture times
     in ``truth.h5`` (``truth`` does not apply to them). A generation-2 configuration (a v2 preset)
-    always writes its truth.
+    always writes its truth. ``workers`` > 1 renders an hdf5 output's sessions in that many processes (the
+    same bytes as one).
     """
     truth = truth or config.generation == 2  # the v2 presets always carry their truth
     destination = Path(output)
@@ -50,6 +52,7 @@ def simulate(
             truth=truth,
             overwrite=overwrite,
             progress=progress,
+            workers=workers,
         )
     from softprop_data.simulate.export import export_recording
 

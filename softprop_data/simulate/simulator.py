@@ -183,6 +183,22 @@ class SimulationConfig:
                 del values[name]
         return values
 
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> SimulationConfig:
+        """The configuration :meth:`to_dict` gave (after a JSON round trip: lists back to tuples)."""
+        nested = {"internal_clock": ClockModel, "kinect_clock": ClockModel, "noise": KinectNoise}
+        fields = {item.name for item in dataclasses.fields(cls)}
+        unknown = set(values) - fields
+        if unknown:
+            raise SimulationError(f"unknown simulation options {sorted(unknown)}; known: {sorted(fields)}")
+        given: dict[str, Any] = {}
+        for name, value in values.items():
+            if name in nested:
+                given[name] = nested[name](**value)
+            else:
+                given[name] = tuple(value) if isinstance(value, list) else value
+        return cls(**given)
+
     def sha256(self) -> str:
         """The simulator's source hash: a sha256 of the canonical configuration."""
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode("utf-8")).hexdigest()
@@ -363,8 +379,11 @@ class Simulation:
         return _Scene(scene, None if self.config.fixed_cameras else deformed.cameras)
 
     def _render_view(
-        self, scene: _Scene, view: ExternalView, rng: np.random.Generator, with_classes: bool
+        self, scene: _Scene, view: ExternalView, rng: np.random.Generator, with_classes: bool, cloud_only: bool
     ) -> ExternalRender:
+        """One capture; ``cloud_only`` (v2 frames, whose depth image is not kept) tests the projector's shadow only
+        where the cloud, its curation and the pixel classes read the depth (:func:`render_external`)."""
+        v2 = {"kinect": self._kinect, "cloud_only": cloud_only} if self._kinect is not None else {}
         return render_external(
             scene.frame,
             self.body.outer_color,
@@ -375,7 +394,7 @@ class Simulation:
             self.config.noise,
             self.config.max_points,
             with_classes,
-            **({"kinect": self._kinect} if self._kinect is not None else {}),
+            **v2,  # type: ignore[arg-type]
         )
 
     def _render_internal(
@@ -412,7 +431,7 @@ class Simulation:
             rendered = self._render_internal(scene, self.cameras, rng)
             images = {camera.name: image for camera, image in zip(self.cameras, rendered, strict=True)}
             view = self.views[frame % len(self.views)]
-            capture = self._render_view(scene, view, rng, truth)
+            capture = self._render_view(scene, view, rng, truth, cloud_only=True)
             if truth:
                 cloud = ViewCloud(capture.points_body, colors=capture.point_colors, pixel_class=capture.pixel_class)
             else:
@@ -515,7 +534,7 @@ class Simulation:
                 yield ImageMessage(f"{camera.name}/image", stamp, camera.name, image)
                 continue
             view = self.views[sensor]
-            capture = self._render_view(scene, view, rng, False)
+            capture = self._render_view(scene, view, rng, False, cloud_only=False)
             yield DepthMessage(f"{view.name}/depth", stamp, view.name, capture.depth, view.depth_scale_mm)
             yield ImageMessage(f"{view.name}/color", stamp, view.name, capture.color)
 

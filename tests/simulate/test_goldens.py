@@ -20,3 +20,9 @@ def test_a_scaled_v2_preset_writes_the_content_and_bytes_pinned_before_the_faste
     assert digests["fingerprint"] == golden["fingerprint"]
     assert digests["content"] == golden["content"]  # truth, pixel classes, depth and colour included
     assert digests["file"] in golden["file"]
+
+
+def test_sessions_rendered_in_worker_processes_write_the_same_bytes_as_one_process(tmp_path: Path) -> None:
+    golden = V2_GOLDENS["toy-v2"]
+    digests = simulate_golden("toy-v2", tmp_path / "toy.h5", workers=2)
+    assert digests["content"] == golden["content"] and digests["file"] in golden["file"]

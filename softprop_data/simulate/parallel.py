@@ -1,0 +1,235 @@
+"""Sessions rendered in worker processes, frames written by the parent in session order: the same bytes.
+
+Each session draws from its own random streams (programme, rendering noise), so a session rendered in
+another process is the frame-for-frame the one rendered in this process. Workers are spawned (no
+inherited threads or open files), each with one OpenMP thread: the ray casts and k-d tree queries
+otherwise spin a second thread on the same two cores. A worker renders its sessions in turn and appends
+each frame to a spool file of its own, one record at a time, which the parent reads as it grows and hands
+to the dataset writer. A record is raw bytes: a length, a JSON header, then ``numpy.save`` arrays, read
+back with ``allow_pickle=False``; nothing crosses a process boundary pickled but the worker's arguments
+(a configuration's JSON, ints and paths).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import multiprocessing
+import os
+import signal
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+import numpy.typing as npt
+
+from softprop_data.records.dataset import BodyPose, Frame, ViewCloud
+
+__all__ = ["ParallelSessions", "decode_frame", "encode_frame", "usable_cpus"]
+
+_LENGTH = 8
+_DONE = 0
+_FAILED = (1 << 64) - 1
+_CLOUD_FIELDS = ("points", "colors", "visibility", "pixel_class")
+_POLL_S = 0.02
+
+
+def usable_cpus() -> int:
+    """CPUs this process may run on (its affinity where the platform tells it)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def encode_frame(frame: Frame) -> bytes:
+    """One frame as a spool record's payload: a JSON header and its arrays, in the header's order."""
+    arrays: list[npt.NDArray[Any]] = []
+    images = []
+    for name, image in frame.images.items():
+        images.append(name)
+        arrays.append(np.asarray(image))
+    clouds: dict[str, list[str]] = {}
+    for view, cloud in frame.clouds.items():
+        present = [field for field in _CLOUD_FIELDS if getattr(cloud, field) is not None]
+        clouds[view] = present
+        arrays.extend(np.asarray(getattr(cloud, field)) for field in present)
+    pose = None
+    if frame.pose is not None:
+        error = frame.pose.reprojection_error_px
+        pose = {
+            "source": frame.pose.source,
+            "valid": frame.pose.valid,
+            "reprojection_error_px": None if math.isnan(error) else error,
+            "tags_seen": list(frame.pose.tags_seen),
+        }
+        arrays.append(np.asarray(frame.pose.matrix))
+    if frame.truth is not None:
+        arrays.append(np.asarray(frame.truth))
+    header = {
+        "time_ns": frame.time_ns,
+        "images": images,
+        "clouds": clouds,
+        "pose": pose,
+        "truth": frame.truth is not None,
+    }
+    buffer = io.BytesIO()
+    encoded = json.dumps(header).encode("utf-8")
+    buffer.write(len(encoded).to_bytes(_LENGTH, "little") + encoded)
+    for array in arrays:
+        np.save(buffer, array, allow_pickle=False)
+    return buffer.getvalue()
+
+
+def decode_frame(payload: bytes) -> Frame:
+    """The frame :func:`encode_frame` wrote."""
+    buffer = io.BytesIO(payload)
+    size = int.from_bytes(buffer.read(_LENGTH), "little")
+    header = json.loads(buffer.read(size).decode("utf-8"))
+
+    def array() -> npt.NDArray[Any]:
+        return np.asarray(np.load(buffer, allow_pickle=False))
+
+    images = {name: array() for name in header["images"]}
+    clouds = {view: ViewCloud(**{field: array() for field in present}) for view, present in header["clouds"].items()}
+    pose = None
+    if header["pose"] is not None:
+        stored = header["pose"]
+        error = stored["reprojection_error_px"]
+        pose = BodyPose(
+            array(),
+            stored["source"],
+            valid=stored["valid"],
+            reprojection_error_px=float("nan") if error is None else float(error),
+            tags_seen=tuple(stored["tags_seen"]),
+        )
+    truth = array() if header["truth"] else None
+    return Frame(time_ns=int(header["time_ns"]), images=images, clouds=clouds, pose=pose, truth=truth)
+
+
+def _append(spool: BinaryIO, payload: bytes) -> None:
+    spool.write(len(payload).to_bytes(_LENGTH, "little") + payload)
+    spool.flush()
+
+
+def _render_sessions(config_json: str, sessions: list[int], truth: bool, folder: str) -> None:
+    """A worker: render ``sessions`` of the configuration in turn, each into ``folder/sNNNN.spool``. A failure is
+    written to the spool, for the parent to report in one line; Ctrl-C is the parent's to handle."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from softprop_data.simulate.simulator import Simulation, SimulationConfig
+
+    simulation = Simulation(SimulationConfig.from_dict(json.loads(config_json)))
+    for index in sessions:
+        with open(Path(folder) / f"s{index:04d}.spool", "ab", buffering=0) as spool:
+            try:
+                for frame in simulation.frames(index, truth):
+                    _append(spool, encode_frame(frame))
+            except Exception as error:
+                message = f"{type(error).__name__}: {error}".encode()
+                spool.write(_FAILED.to_bytes(_LENGTH, "little") + len(message).to_bytes(_LENGTH, "little") + message)
+                raise SystemExit(1) from None
+            spool.write(_DONE.to_bytes(_LENGTH, "little"))
+
+
+class _Tail:
+    """Reads a spool that a worker is still appending to."""
+
+    def __init__(self, path: Path, process: Any) -> None:
+        self.path, self.process = path, process
+        self._handle: BinaryIO | None = None
+
+    def read(self, count: int) -> bytes:
+        """Exactly ``count`` bytes, waiting for the worker to write them; a stopped worker is an error."""
+        while True:
+            if self._handle is None and self.path.exists():
+                self._handle = open(self.path, "rb")  # noqa: SIM115 (closed by close())
+            if self._handle is not None:
+                start = self._handle.tell()
+                data = self._handle.read(count)
+                if len(data) == count:
+                    return data
+                self._handle.seek(start)
+            if not self.process.is_alive() and not self._grew(count):
+                raise RuntimeError(f"simulation worker {self.process.pid} stopped (exit {self.process.exitcode})")
+            time.sleep(_POLL_S)
+
+    def _grew(self, count: int) -> bool:
+        position = 0 if self._handle is None else self._handle.tell()
+        return self.path.exists() and self.path.stat().st_size >= position + count
+
+    def close(self) -> None:
+        if self._handle is not None:
+            self._handle.close()
+
+
+class ParallelSessions:
+    """``with ParallelSessions(config, truth, workers) as sessions: for frame in sessions.frames(i): ...``.
+
+    Sessions go round-robin to ``workers`` spawned processes; :meth:`frames` must be asked for in
+    session order. A worker's failure is re-raised here as a ``RuntimeError`` with its message;
+    leaving the block stops every worker and removes the spools.
+    """
+
+    def __init__(self, config: Any, truth: bool, workers: int) -> None:
+        self.config, self.truth = config, truth
+        self.workers = max(1, min(workers, config.sessions))
+        self._folder: tempfile.TemporaryDirectory[str] | None = None
+        self._processes: list[Any] = []
+
+    def __enter__(self) -> ParallelSessions:
+        self._folder = tempfile.TemporaryDirectory(prefix="softprop-simulate-")
+        context = multiprocessing.get_context("spawn")
+        config_json = json.dumps(self.config.to_dict())
+        saved = os.environ.get("OMP_NUM_THREADS")
+        os.environ["OMP_NUM_THREADS"] = "1"  # a spawned worker starts with this environment
+        try:
+            for worker in range(self.workers):
+                sessions = list(range(worker, self.config.sessions, self.workers))
+                arguments = (config_json, sessions, self.truth, self._folder.name)
+                process = context.Process(target=_render_sessions, args=arguments, daemon=True)
+                process.start()
+                self._processes.append(process)
+        finally:
+            if saved is None:
+                del os.environ["OMP_NUM_THREADS"]
+            else:
+                os.environ["OMP_NUM_THREADS"] = saved
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for process in self._processes:
+            if process.is_alive():
+                process.terminate()
+            process.join()
+        if self._folder is not None:
+            self._folder.cleanup()
+
+    @property
+    def pids(self) -> list[int]:
+        """The workers' process ids, in worker order."""
+        return [int(process.pid) for process in self._processes]
+
+    def frames(self, index: int) -> Iterator[Frame]:
+        """Session ``index``'s frames, as its worker renders them."""
+        if self._folder is None:
+            raise RuntimeError("ParallelSessions.frames outside its with block")
+        from softprop_data.simulate.simulator import SimulationError
+
+        tail = _Tail(Path(self._folder.name) / f"s{index:04d}.spool", self._processes[index % self.workers])
+        try:
+            while True:
+                length = int.from_bytes(tail.read(_LENGTH), "little")
+                if length == _DONE:
+                    return
+                if length == _FAILED:
+                    size = int.from_bytes(tail.read(_LENGTH), "little")
+                    message = tail.read(size).decode("utf-8", "replace")
+                    raise SimulationError(f"session {index + 1} failed in its worker process: {message}")
+                yield decode_frame(tail.read(length))
+        except RuntimeError as error:
+            raise SimulationError(f"session {index + 1}: {error}; rerun with --workers 1 to see why") from None
+        finally:
+            tail.close()
