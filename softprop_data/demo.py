@@ -1,12 +1,12 @@
 """``softprop-data demo``: the whole paper on simulated bodies, stage by stage, under one folder.
 
-1. simulate small versions of the toy-v2 (6 cameras riding their parts, free deformation) and
-   balloon-v2 (1 camera, compliant, pressed by hands, fingertips and a tool) presets, with truth,
+1. simulate small versions of the toy-v3 (6 cameras riding their parts, free deformation) and
+   balloon-v3 (1 camera, compliant, pressed by hands, fingertips and a tool) presets, with truth,
    and record short captures of the v1 bodies as a rig would: ROS2 bags, an LCM log and a raw
    capture folder;
 2. convert the recordings back (with their sync reports), validate and summarise everything;
-3. split each dataset by session (the official split) and the toy also at random, to show the
-   leakage report's contrast;
+3. split each dataset by session (the preset's interp board: new sessions drawn like training, the
+   paper's question) and the toy also at random, to show the leakage report's contrast;
 4. fit the knn and rest baselines, train deepsoro for a fixed number of steps and predict;
 5. score every submission, plain and occlusion-aware;
 6. submit each to a leaderboard store in the folder and render its pages;
@@ -33,6 +33,7 @@ from softprop_data.errors import SoftPropError
 from softprop_data.format.info import describe, summary_text
 from softprop_data.format.validate import validate
 from softprop_data.simulate import SimulationConfig, simulate
+from softprop_data.simulate.parallel import usable_cpus
 from softprop_data.simulate.presets import get_preset
 
 if TYPE_CHECKING:
@@ -42,7 +43,9 @@ __all__ = ["DemoPlan", "DemoResult", "demo_plan", "run_demo"]
 
 Echo = Callable[[str], None]
 ProgressFactory = Callable[[str, int], Callable[[int], None]]
-DATASETS = {"toy": "toy-v2", "balloon": "balloon-v2"}
+DATASETS = {"toy": "toy-v3", "balloon": "balloon-v3"}
+BOARD = "interp"
+"""The demo's board of each v3 preset: new sessions drawn like training (the paper's question)."""
 RECORDED_PRESETS = {"toy": "toy-v1", "balloon": "balloon-v1"}
 """The recordings show the converters at work: the v1 bodies' two-session captures are enough for that."""
 RECORDINGS = {"balloon-rosbag2": ("balloon", "rosbag2"), "toy-lcm": ("toy", "lcm"), "balloon-raw": ("balloon", "raw")}
@@ -134,15 +137,14 @@ class _Demo:
     # -- 1 and 2: data ----------------------------------------------------------------------
 
     def simulate_datasets(self) -> dict[str, Path]:
-        self.echo("[1] simulate small versions of the toy-v2 and balloon-v2 presets, and record v1 captures")
+        self.echo("[1] simulate small versions of the toy-v3 and balloon-v3 presets, and record v1 captures")
         datasets = {name: self.path(f"{name}.h5") for name in DATASETS}
         recordings = [self.path(name) for name in RECORDINGS]
         if not self.stages.finished("simulate", [*datasets.values(), *recordings]):
             for name, path in datasets.items():
                 config = self.config(DATASETS[name])
-                simulate(
-                    config, path, "hdf5", overwrite=True, progress=self.progress(f"simulate {name}", config.frames)
-                )
+                progress = self.progress(f"simulate {name}", config.frames)
+                simulate(config, path, "hdf5", overwrite=True, progress=progress, workers=usable_cpus())
                 self.echo(f"    {path}: {config.frames} {name} frames, {config.sessions} sessions ({DATASETS[name]})")
             for recording, (name, fmt) in RECORDINGS.items():
                 config = replace(self.config(RECORDED_PRESETS[name]), frames=self.plan.recording_frames, sessions=2)
@@ -183,12 +185,12 @@ class _Demo:
     def split(self, datasets: dict[str, Path]) -> dict[str, Path]:
         from softprop_data.splits import make_split, official_split, write_manifest
 
-        self.echo("[3] split by session (the presets' official splits); the toy also at random")
+        self.echo(f"[3] split by session (the presets' {BOARD} boards); the toy also at random")
         splits = {name: self.path(f"{name}-split-session.json") for name in datasets}
         splits["toy-random"] = self.path("toy-split-random.json")
         if not self.stages.finished("split", list(splits.values())):
             for name, dataset in datasets.items():
-                official_split(dataset, DATASETS[name], splits[name], overwrite=True)
+                official_split(dataset, DATASETS[name], splits[name], board=BOARD, overwrite=True)
             write_manifest(make_split(datasets["toy"], "random"), splits["toy-random"])
             self.stages.mark("split")
         for path in splits.values():

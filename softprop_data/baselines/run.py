@@ -19,7 +19,7 @@ from softprop_data.baselines.rest import check_poses, rest_shape
 from softprop_data.features import thumbnail_features
 from softprop_data.format.reader import SoftPropDataset, open_dataset
 from softprop_data.scoring.submission import ALL_VIEWS, SubmissionInfo, SubmissionWriter
-from softprop_data.splits import check_manifest, cited_fingerprint, manifest_sha256, read_manifest
+from softprop_data.splits import check_manifest, cited_fingerprint, manifest_sha256, read_manifest, training_identity
 
 __all__ = ["BASELINES", "BaselineError", "BaselineRun", "run_baseline"]
 
@@ -96,6 +96,7 @@ def run_baseline(
             description=f"softprop-data reference baseline {name}",
             hardware="cpu",
             training_split_sha256=split_sha256 if name == "knn" else None,  # rest fits nothing
+            training_identity=training_identity(manifest) if name == "knn" else None,
         )
         writer = SubmissionWriter(path, info, views)
         predict_start = time.perf_counter()

@@ -30,9 +30,8 @@ _store_option = click.option(
 )
 _metric_option = click.option(
     "--metric",
-    default="hausdorff_mm.mean",
-    show_default=True,
-    help="NAME.STATISTIC to rank by (lower is better, higher for fscore/precision/recall).",
+    help="NAME.STATISTIC to rank every board by (lower is better, higher for fscore/precision/recall). "
+    "Default: visible_hausdorff_mm.mean on softprop-metrics/1.1 boards, hausdorff_mm.mean on 1.0 boards.",
 )
 
 
@@ -67,6 +66,7 @@ def submit_command(
     as_json: bool,
 ) -> None:
     """Score SUBMISSION again on DATASET's split and add it to the board (a results file is never proof)."""
+    from softprop_data.leaderboard.ranking import default_metric, metric_value
     from softprop_data.leaderboard.submit import submit
 
     if not method.strip():
@@ -85,7 +85,6 @@ def submit_command(
         progress=progress("score", None),
     )
     entry = added.entry
-    mean = entry.results["hausdorff_mm"]["mean"]
     if as_json:
         print_json({"id": added.entry_id, "duplicate": added.duplicate, **entry.to_dict()})
     elif added.duplicate:
@@ -94,10 +93,11 @@ def submit_command(
             f"{entry.dataset_name} / {entry.split_name}); not counted twice"
         )
     else:
-        floor = entry.board_floor["metrics"]["hausdorff_mm"]["mean"] if entry.board_floor else None
+        ranked_by = default_metric(entry.metric_version)  # what the board ranks by, not only the plain mean
+        floor = metric_value(entry.board_floor["metrics"], ranked_by) if entry.board_floor else None
         click.echo(
             f"{store}: entry {added.entry_id}, {entry.method} on {entry.dataset_name} / {entry.split_name}: "
-            f"mean Hausdorff {mean:.3f} mm ({entry.metric_version})"
+            f"{ranked_by} {_number(metric_value(entry.results, ranked_by))} mm ({entry.metric_version})"
             + ("" if floor is None else f"; the board's floor (oracle, not ranked) {floor:.3f} mm")
         )
 
@@ -108,7 +108,7 @@ def submit_command(
 @_metric_option
 @_store_option
 @json_option("Print a list of entries, best first, with their scores.")
-def show(dataset: str | None, split: str | None, metric: str, store: Path, as_json: bool) -> None:
+def show(dataset: str | None, split: str | None, metric: str | None, store: Path, as_json: bool) -> None:
     """Print the ranked boards, one per dataset, split, part and metric version (ties: docs/leaderboard.md).
 
     The store is only read. Each board shows its floor row (the oracle, never ranked) or says why it
@@ -133,15 +133,15 @@ def show(dataset: str | None, split: str | None, metric: str, store: Path, as_js
         for note in (board.version_label, board.metric_note, board.floor_note):
             if note:
                 click.echo(f"  {note}")
-        click.echo(f"  {'rank':>4}  {'method':<28}{metric:>22}{'chamfer_mm.mean':>18}  authors")
+        click.echo(f"  {'rank':>4}  {'method':<28}{board.metric:>26}{'chamfer_mm.mean':>18}  authors")
         for ranked in board.ranked:
             chamfer = ranked.entry.results.get("chamfer_mm", {}).get("mean")
             rank = "—" if ranked.rank is None else str(ranked.rank)
-            row = f"  {rank:>4}  {ranked.entry.method[:27]:<28}{_number(ranked.value):>22}{_number(chamfer):>18}"
+            row = f"  {rank:>4}  {ranked.entry.method[:27]:<28}{_number(ranked.value):>26}{_number(chamfer):>18}"
             click.echo(f"{row}  {ranked.entry.authors}")
         if board.floor is not None:
             chamfer = board.floor_value("chamfer_mm.mean")
-            click.echo(f"  {'—':>4}  {FLOOR_LABEL:<28}{_number(board.floor_value()):>22}{_number(chamfer):>18}")
+            click.echo(f"  {'—':>4}  {FLOOR_LABEL:<28}{_number(board.floor_value()):>26}{_number(chamfer):>18}")
 
 
 def _number(value: float | None) -> str:
@@ -160,7 +160,7 @@ def _number(value: float | None) -> str:
 @_metric_option
 @_store_option
 @overwrite_option("Replace README.md, index.html and entries/ even where render did not write them.")
-def render(output: Path, metric: str, store: Path, overwrite: bool) -> None:
+def render(output: Path, metric: str | None, store: Path, overwrite: bool) -> None:
     """Write README.md, a self-contained index.html and one entries/*.json per entry (the store is only read).
 
     OUTPUT's other files are left alone; a README.md, index.html or entries/ file that an earlier
@@ -203,7 +203,7 @@ def import_command(folder: Path, replace: bool, store: Path, as_json: bool) -> N
 def export_public_command(
     dataset: Path, split_path: Path, output: Path, labels_out: Path, part: str, overwrite: bool, as_json: bool
 ) -> None:
-    """Write DATASET without the clouds of the split's test frames, and those clouds apart as hidden labels."""
+    """Write DATASET without the clouds of the split's --part, test and dropped frames; --part's apart as labels."""
     from softprop_data.leaderboard.public import export_public
 
     if output.resolve() == labels_out.resolve():
@@ -217,14 +217,16 @@ def export_public_command(
                 "public": str(written.public),
                 "labels": str(written.labels),
                 "hidden_frames": written.hidden_frames,
+                "labelled_frames": written.labelled_frames,
                 "dataset_fingerprint": written.dataset_fingerprint,
                 "public_fingerprint": written.public_fingerprint,
             }
         )
         return
     click.echo(
-        f"{written.public}: public file, {written.hidden_frames} {part} frames without clouds; "
-        f"{written.labels}: their labels (dataset {written.dataset_fingerprint[:12]}…)"
+        f"{written.public}: public file, {written.hidden_frames} frames without clouds (the {part} part and every "
+        f"held-out part); {written.labels}: the labels of the {written.labelled_frames} {part} frames "
+        f"(dataset {written.dataset_fingerprint[:12]}…)"
     )
 
 

@@ -18,7 +18,7 @@ from softprop_data.commands.common import (
     progress,
     seed_option,
 )
-from softprop_data.simulate.presets import PRESETS
+from softprop_data.simulate.presets import BOARDS, PRESETS
 from softprop_data.splits.methods import METHODS
 
 if TYPE_CHECKING:
@@ -105,6 +105,11 @@ def _ratio(ctx: click.Context, param: click.Parameter, value: str) -> tuple[floa
     type=click.Choice(list(PRESETS)),
     help="Write the official split of a dataset simulated with this --preset (any --scale); fixes every other option.",
 )
+@click.option(
+    "--board",
+    type=click.Choice(list(BOARDS)),
+    help="With a v3 --preset: which of its two boards' manifests to write (both share the train and val parts).",
+)
 @click.option("-o", "--output", type=NEW_FILE, help="The manifest to write.")
 @overwrite_option()
 @json_option("Print the manifest summary as JSON.")
@@ -124,6 +129,7 @@ def split(
     gap_ms: float,
     name: str | None,
     preset: str | None,
+    board: str | None,
     output: Path | None,
     overwrite: bool,
     as_json: bool,
@@ -138,8 +144,10 @@ def split(
         return
     if output is None:
         raise click.UsageError("give -o split.json")
+    if board is not None and preset is None:
+        raise click.UsageError(f"--board {board} needs a v3 --preset; without one, leave out --board")
     if preset is not None:
-        _official_split(Path(target), preset, output, overwrite, as_json)
+        _official_split(Path(target), preset, board, output, overwrite, as_json)
         return
     options = SplitOptions(ratio, val_ratio, test_sessions, fold, folds, by, block_s, gap_ms, val_sessions)
     written = write_split(
@@ -155,14 +163,18 @@ def split(
     _echo_split(written.manifest, written.sha256, as_json, output)
 
 
-def _official_split(dataset: Path, preset: str, output: Path, overwrite: bool, as_json: bool) -> None:
+def _official_split(
+    dataset: Path, preset: str, board: str | None, output: Path, overwrite: bool, as_json: bool
+) -> None:
     from softprop_data.splits import official_split
 
     given = given_options(*_SPLIT_OPTIONS, "name")
     mixed = [f"--{name.replace('_', '-')}" for name in (*_SPLIT_OPTIONS, "name") if name in given]
     if mixed:
         raise click.UsageError(f"--preset {preset} fixes the split; leave out {', '.join(mixed)}")
-    written = official_split(dataset, preset, output, overwrite=overwrite, progress=progress("leakage", None))
+    written = official_split(
+        dataset, preset, output, board=board, overwrite=overwrite, progress=progress("leakage", None)
+    )
     _echo_split(written.manifest, written.sha256, as_json, output)
     if not as_json and not written.full_size:
         click.echo(f"  not the full-size {preset} (a --scale version or other options): not the published fingerprint")
@@ -179,6 +191,9 @@ def _echo_split(manifest: SplitManifest, sha256: str, as_json: bool, path: Path 
     click.echo(f"  dataset {manifest.dataset_name}, fingerprint {manifest.dataset_fingerprint}")
     for part in manifest.parts:
         click.echo(f"  {part.name:<8}{len(part.frame_uids)} frames from sessions {', '.join(part.sessions)}")
+    if manifest.training_identity is not None:
+        shared = "shared by every manifest with these train and val parts"
+        click.echo(f"  training identity {manifest.training_identity} ({shared})")
     leakage = manifest.leakage
     if leakage is not None:
         click.echo(f"  {leakage.verdict}")

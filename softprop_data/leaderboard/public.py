@@ -1,13 +1,15 @@
 """``export-public``: a dataset without the test clouds (``public.h5``) and those clouds apart (``labels.h5``).
 
 ``public.h5`` is a valid softprop file: every frame keeps its images and pose, the frames of the
-hidden part lose their clouds (points, colours, visibility masks and pixel classes) and, where the
-dataset has truth (format 1.1), their truth (``truth/present`` false, zero vertices); the other
-frames keep their truth, which a model may train on. Its root attribute ``full_fingerprint`` names
-the full dataset, which the split manifest and submissions cite. ``labels.h5``
-(``softprop_data.scoring.labels``) holds the hidden clouds, masks, pixel classes and truth with the
-full fingerprint; ``score --labels`` joins the two again, with the same results as the full file.
-Both files are written under temporary names and renamed only once both are complete.
+hidden part and of every held-out part (``test`` and ``dropped``, ``HELD_OUT_PARTS``: a v3 board's
+``dropped`` part is the other board's test part) lose their clouds (points, colours, visibility
+masks and pixel classes) and, where the dataset has truth (format 1.1), their truth
+(``truth/present`` false, zero vertices); the other frames keep their truth, which a model may train
+on. Its root attribute ``full_fingerprint`` names the full dataset, which the split manifest and
+submissions cite. ``labels.h5`` (``softprop_data.scoring.labels``) holds the hidden part's clouds,
+masks, pixel classes and truth with the full fingerprint; ``score --labels`` joins the two again,
+with the same results as the full file. Both files are written under temporary names and renamed
+only once both are complete.
 """
 
 from __future__ import annotations
@@ -24,18 +26,20 @@ from softprop_data.format.writer import DatasetWriter
 from softprop_data.leaderboard.errors import LeaderboardError
 from softprop_data.records.dataset import EncodedImage, Frame, Image, SessionInfo, SourceInfo, ViewCloud
 from softprop_data.scoring.labels import LabelledFrame, LabelsHeader, write_labels
-from softprop_data.splits import check_manifest, manifest_sha256, read_manifest
+from softprop_data.splits import SplitManifest, check_manifest, manifest_sha256, read_manifest
 
-__all__ = ["PublicExport", "export_public"]
+__all__ = ["HELD_OUT_PARTS", "PublicExport", "export_public"]
 
 PathLike = str | os.PathLike[str]
+HELD_OUT_PARTS = ("test", "dropped")  # never trained on: no public file carries their clouds or truth
 
 
 @dataclass(frozen=True)
 class PublicExport:
     public: Path
     labels: Path
-    hidden_frames: int
+    hidden_frames: int  # frames without clouds in the public file: the hidden part's and every held-out part's
+    labelled_frames: int  # the hidden part's frames, whose clouds the labels hold
     dataset_fingerprint: str
     public_fingerprint: str
 
@@ -138,6 +142,12 @@ def _refuse_hidden_truth(public: Path, hidden: set[str]) -> None:
                 )
 
 
+def _held_out(manifest: SplitManifest, part: str) -> set[str]:
+    """The uids no public file may carry clouds or truth of: ``part``'s and those of the held-out parts present."""
+    names = {part} | {found.name for found in manifest.parts if found.name in HELD_OUT_PARTS}
+    return {uid for name in names for uid in manifest.part(name).frame_uids}
+
+
 def export_public(
     dataset_path: PathLike,
     split_path: PathLike,
@@ -148,7 +158,7 @@ def export_public(
     overwrite: bool = False,
     progress: Callable[[int], None] | None = None,
 ) -> PublicExport:
-    """Write ``public_out`` (no clouds in ``part``'s frames) and ``labels_out`` (those clouds).
+    """Write ``public_out`` (no clouds in ``part``'s frames nor the held-out parts') and ``labels_out`` (``part``'s).
 
     Existing outputs are refused (``OutputExistsError``) unless ``overwrite``; an output that is the
     dataset or the split (by resolved path or inode, links included) is refused even then (``SameFileError``).
@@ -165,7 +175,8 @@ def export_public(
         check_manifest(manifest, dataset, str(split_path))
         if PUBLIC_OF_ATTRIBUTE in dataset.file.attrs:
             raise LeaderboardError(f"{dataset.path}: already a public file; export from the full dataset")
-        hidden = set(manifest.part(part).frame_uids)
+        labelled = set(manifest.part(part).frame_uids)
+        hidden = _held_out(manifest, part)
         with atomic_destination(public_path) as public_temporary, atomic_destination(labels_path) as labels_temporary:
             public_fingerprint = _write_public(dataset, public_temporary, hidden, progress)
             mark_public(
@@ -177,7 +188,7 @@ def export_public(
             header = LabelsHeader(
                 dataset.name, dataset.fingerprint, public_fingerprint, manifest.name, manifest_sha256(split_path), part
             )
-            ordered = [uid for uid in dataset.frame_uids() if uid in hidden]
+            ordered = [uid for uid in dataset.frame_uids() if uid in labelled]
             rest = dataset.body.rest_shape
             write_labels(
                 labels_temporary,
@@ -186,4 +197,6 @@ def export_public(
                 _hidden_frames(dataset, ordered),
                 truth_vertices=len(rest) if dataset.has_truth and rest is not None else None,
             )
-        return PublicExport(public_path, labels_path, len(hidden), dataset.fingerprint, public_fingerprint)
+        return PublicExport(
+            public_path, labels_path, len(hidden), len(labelled), dataset.fingerprint, public_fingerprint
+        )

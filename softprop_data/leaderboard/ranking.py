@@ -2,12 +2,14 @@
 
 A board is every entry of one dataset fingerprint, one split sha256, one part and one metric
 version: a ``softprop-metrics/1.0`` entry and a ``1.1`` one never share a board or a ranking.
-Entries are ranked by the chosen metric (``hausdorff_mm.mean`` unless told): lower first, except
-F-score, precision and recall, where higher is better. Values equal to 1e-6 (a nanometre in mm)
-tie; ties go to the lower mean Chamfer distance, then to the earlier submission
-(``submitted_utc``), then to the smaller submission sha256, so the order never depends on the
-store. Entries without the metric come last; a board none of whose entries has it (``hd95_mm`` on
-a 1.0 board) is not ranked and says the metric is not in its version.
+Entries are ranked by the chosen metric, or unless told by their version's (``default_metric``):
+``visible_hausdorff_mm.mean`` from 1.1 on, which rates per-view sheets and whole bodies alike (the
+plain ``hausdorff_mm.mean`` charges a whole body for the side no view sees), and the plain metric,
+the paper's, on 1.0 boards. Lower first, except F-score, precision and recall, where higher is
+better. Values equal to 1e-6 (a nanometre in mm) tie; ties go to the lower mean Chamfer distance,
+then to the earlier submission (``submitted_utc``), then to the smaller submission sha256, so the
+order never depends on the store. Entries without the metric come last; a board none of whose
+entries has it (``hd95_mm`` on a 1.0 board) is not ranked and says the metric is not in its version.
 
 A board of a dataset with noiseless truth carries a floor row: the oracle at 10,000 points that
 ``submit`` computed once for the board and stored with its entries (``Entry.board_floor``; the
@@ -35,16 +37,21 @@ from softprop_data.leaderboard.versions import (
 
 __all__ = [
     "DEFAULT_METRIC",
+    "LEGACY_DEFAULT_METRIC",
     "Board",
     "Ranked",
     "board_floor",
     "boards",
+    "default_metric",
     "higher_is_better",
     "metric_value",
     "rank",
 ]
 
-DEFAULT_METRIC = "hausdorff_mm.mean"
+DEFAULT_METRIC = "visible_hausdorff_mm.mean"
+"""What boards of softprop-metrics/1.1 and later rank by unless told."""
+LEGACY_DEFAULT_METRIC = "hausdorff_mm.mean"
+"""What softprop-metrics/1.0 boards rank by unless told: they were published so."""
 TIE_METRIC = "chamfer_mm.mean"
 _HIGHER_IS_BETTER = ("fscore@", "precision@", "recall@")
 _DECIMALS = 6
@@ -194,11 +201,20 @@ def _sort_key(entry: Entry, value: float | None, metric: str) -> tuple[Any, ...]
     return (value is None, primary, math.inf if tie is None else tie, entry.submitted_utc, entry.submission_sha256)
 
 
-def rank(entries: Iterable[Entry], metric: str = DEFAULT_METRIC) -> list[Ranked]:
+def default_metric(metric_version: str) -> str:
+    """The metric a board of ``metric_version`` ranks by unless told: plain on 1.0, visible from 1.1 on."""
+    return LEGACY_DEFAULT_METRIC if is_legacy(metric_version) else DEFAULT_METRIC
+
+
+def rank(entries: Iterable[Entry], metric: str | None = None) -> list[Ranked]:
     """Best first, by the module's rule; ranks are 1, 2, 3... with no shared places.
 
+    ``metric`` None: the entries' version's (``default_metric``; one board's entries share a version).
     Where no entry has the metric, none is ranked (rank None), in the tie rule's order.
     """
+    entries = list(entries)
+    if metric is None:
+        metric = default_metric(entries[0].metric_version) if entries else DEFAULT_METRIC
     scored = [(entry, metric_value(entry.results, metric)) for entry in entries]
     scored.sort(key=lambda pair: _sort_key(pair[0], pair[1], metric))
     ranked = any(value is not None for _, value in scored)
@@ -226,42 +242,24 @@ def _matches(entry: Entry, dataset: str | None, split: str | None) -> bool:
 
 
 def boards(
-    entries: Iterable[Entry], metric: str = DEFAULT_METRIC, *, dataset: str | None = None, split: str | None = None
+    entries: Iterable[Entry], metric: str | None = None, *, dataset: str | None = None, split: str | None = None
 ) -> list[Board]:
     """One ranked board per dataset fingerprint, split sha256, part and metric version.
 
-    Boards of the newest metric version come first, then by dataset, split and part. ``dataset``
-    keeps entries whose dataset name equals it or whose fingerprint starts with it; ``split``
+    Each board ranks by ``metric``, or where it is None by its version's (``default_metric``). Boards
+    of the newest metric version come first, then by dataset, split and part. ``dataset`` keeps
+    entries whose dataset name equals it or whose fingerprint starts with it; ``split``
     likewise with the split name or sha256. A metric that no chosen entry has is refused, unless it
     is a metric of some version (``hd95_mm.mean`` on 1.0 entries): then its boards say it is not in theirs.
     """
     chosen = [entry for entry in entries if _matches(entry, dataset, split)]
-    missing = all(metric_value(entry.results, metric) is None for entry in chosen)
-    if chosen and missing and not is_metric_name(metric):
-        names = sorted(
-            key for key, value in chosen[0].results.items() if isinstance(value, Mapping) and "mean" in value
-        )
-        raise LeaderboardError(
-            f"metric {metric!r} is in no entry; give NAME.STATISTIC, e.g. {DEFAULT_METRIC}, with NAME one of "
-            f"{', '.join(names)} and STATISTIC mean, median, max, p90, p95 or p99"
-        )
+    if metric is not None:
+        _check_metric(chosen, metric)
     grouped: dict[tuple[str, str, str, str], list[Entry]] = {}
     for entry in chosen:
         grouped.setdefault(entry.board_key, []).append(entry)
     made = [
-        Board(
-            members[0].dataset_name,
-            fingerprint,
-            members[0].split_name,
-            split_sha,
-            metric,
-            rank(members, metric),
-            part=part,
-            metric_version=version,
-            floor=None if is_legacy(version) else board_floor(members),
-            has_truth=not is_legacy(version) and _has_truth(members),
-        )
-        for (fingerprint, split_sha, part, version), members in grouped.items()
+        _board(members, metric or default_metric(version), version) for (_, _, _, version), members in grouped.items()
     ]
     return sorted(
         made,
@@ -273,3 +271,32 @@ def boards(
             board.key,
         ),
     )
+
+
+def _board(members: Sequence[Entry], metric: str, version: str) -> Board:
+    first = members[0]
+    return Board(
+        first.dataset_name,
+        first.dataset_fingerprint,
+        first.split_name,
+        first.split_sha256,
+        metric,
+        rank(members, metric),
+        part=first.part,
+        metric_version=version,
+        floor=None if is_legacy(version) else board_floor(members),
+        has_truth=not is_legacy(version) and _has_truth(members),
+    )
+
+
+def _check_metric(chosen: Sequence[Entry], metric: str) -> None:
+    """Refuse a metric that no chosen entry has and that is no metric of any version (a typo)."""
+    missing = all(metric_value(entry.results, metric) is None for entry in chosen)
+    if chosen and missing and not is_metric_name(metric):
+        names = sorted(
+            key for key, value in chosen[0].results.items() if isinstance(value, Mapping) and "mean" in value
+        )
+        raise LeaderboardError(
+            f"metric {metric!r} is in no entry; give NAME.STATISTIC, e.g. {DEFAULT_METRIC}, with NAME one of "
+            f"{', '.join(names)} and STATISTIC mean, median, max, p90, p95 or p99"
+        )

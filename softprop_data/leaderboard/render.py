@@ -23,7 +23,7 @@ from pathlib import Path
 from softprop_data._atomic import output_error
 from softprop_data.leaderboard.entries import Entry
 from softprop_data.leaderboard.published import ENTRIES, claim_folder, write_entries, write_manifest, write_page
-from softprop_data.leaderboard.ranking import DEFAULT_METRIC, Board, Ranked, boards, higher_is_better, metric_value
+from softprop_data.leaderboard.ranking import Board, Ranked, boards, default_metric, higher_is_better, metric_value
 from softprop_data.leaderboard.versions import FLOOR_LABEL
 
 __all__ = ["INTRO", "render_html", "render_markdown", "write_board"]
@@ -66,16 +66,27 @@ _SESSION_METRICS = (
     ("Hausdorff p95 (mm)", "hausdorff_mm", "p95"),
     ("Chamfer mean (mm)", "chamfer_mm", "mean"),
     ("F-score@5mm", "fscore@5mm", "mean"),
+    ("Visible Hausdorff mean (mm)", "visible_hausdorff_mm", "mean"),
 )
 
 
 def _columns(board: Board) -> list[_Column]:
+    """The board's columns, the one it ranks by first."""
     columns = list(_COLUMNS)
     if not board.legacy:
         columns.insert(columns.index(_COLUMNS[3]), _HD95)
-    if board.metric not in {column.metric for column in columns}:
-        columns.insert(0, _Column(board.metric, board.metric))
-    return columns
+    ranking = next((column for column in columns if column.metric == board.metric), None)
+    if ranking is not None:
+        columns.remove(ranking)
+    return [ranking or _Column(board.metric, board.metric), *columns]
+
+
+def _chart_family(board: Board) -> tuple[str, str]:
+    """The Hausdorff the chart draws, and its label: the board's ranking one, or its version's default's."""
+    name = board.metric.split(".")[0]
+    if name not in ("hausdorff_mm", "visible_hausdorff_mm"):
+        name = default_metric(board.metric_version).split(".")[0]
+    return name, "visible Hausdorff" if name.startswith("visible_") else "Hausdorff"
 
 
 def _value(entry: Entry, column: _Column) -> float | None:
@@ -282,24 +293,23 @@ def _ticks(limit: float) -> list[float]:
     return [step * count for count in range(5)]
 
 
-def _hausdorff(entry: Entry) -> tuple[float, float, float]:
-    mean, median, p95 = (
-        metric_value(entry.results, f"hausdorff_mm.{name}") or 0.0 for name in ("mean", "median", "p95")
-    )
+def _hausdorff(entry: Entry, family: str) -> tuple[float, float, float]:
+    mean, median, p95 = (metric_value(entry.results, f"{family}.{name}") or 0.0 for name in ("mean", "median", "p95"))
     return mean, median, p95
 
 
 def _chart(board: Board) -> str:
-    """Bars of mean Hausdorff in rank order, a circle at the median and a red tick at the p95."""
+    """Bars of mean Hausdorff (visible from 1.1 on, ``_chart_family``) in rank order, median circles, p95 ticks."""
     label_width, plot_width, row, top = 190, 440, 26, 10
-    stats = [(ranked, *_hausdorff(ranked.entry)) for ranked in board.ranked]
-    floor = board.floor_value("hausdorff_mm.mean")
+    family, label = _chart_family(board)
+    stats = [(ranked, *_hausdorff(ranked.entry, family)) for ranked in board.ranked]
+    floor = board.floor_value(f"{family}.mean")
     limit = max([max(mean, median, p95) for _, mean, median, p95 in stats] + [floor or 0.0, 1e-9]) * 1.1
     scale = plot_width / limit
     height = top + row * len(stats) + 34
     parts = [
         f'<svg class="chart" role="img" width="{label_width + plot_width + 30}" height="{height}" '
-        f'viewBox="0 0 {label_width + plot_width + 30} {height}"><title>{_h(board.title)}: mean Hausdorff '
+        f'viewBox="0 0 {label_width + plot_width + 30} {height}"><title>{_h(board.title)}: mean {label} '
         "(bars), median (circles), p95 (red ticks)</title>"
     ]
     for position, (ranked, mean, median, p95) in enumerate(stats):
@@ -326,7 +336,8 @@ def _chart(board: Board) -> str:
         parts.append(
             f'<text x="{label_width + tick * scale:.1f}" y="{axis_y + 16}" text-anchor="middle">{tick:.2f}</text>'
         )
-    parts.append(f'<text x="{label_width + plot_width}" y="{axis_y + 30}" text-anchor="end">Hausdorff (mm)</text>')
+    axis = f"{label[0].upper()}{label[1:]} (mm)"
+    parts.append(f'<text x="{label_width + plot_width}" y="{axis_y + 30}" text-anchor="end">{axis}</text>')
     return "".join(parts) + "</svg>"
 
 
@@ -365,6 +376,7 @@ def _breakdowns(board: Board) -> str:
 def _section(board: Board, index: int) -> str:
     notes = "".join(f'<p class="note">{_h(note)}</p>' for note in _notes(board))
     floor = " The dashed green line is the floor (oracle, not ranked)." if board.floor is not None else ""
+    label = _chart_family(board)[1]
     return (
         f'<section class="board" id="board-{index}" data-board="{index}" aria-label="{_h(board.title)}">'
         f"<h2>{_h(board.title)}</h2>"
@@ -372,8 +384,8 @@ def _section(board: Board, index: int) -> str:
         f"<code>{_h(board.split_sha256)}</code>{_fingerprints(board, ('<code>', '</code>'))}; "
         f"ranked by <code>{_h(board.metric)}</code> "
         f"({_direction(board.metric)}); click a column header to sort.</p>{notes}"
-        f"{_ranking_table(board, index)}<figure>{_chart(board)}<figcaption>Mean Hausdorff per method (bars), "
-        f"median (circles) and p95 (red ticks).{floor}</figcaption></figure>"
+        f"{_ranking_table(board, index)}<figure>{_chart(board)}<figcaption>Mean {label} per method "
+        f"(bars), median (circles) and p95 (red ticks).{floor}</figcaption></figure>"
         f"{_breakdowns(board)}</section>"
     )
 
@@ -400,9 +412,11 @@ def render_html(made: Sequence[Board]) -> str:
 
 
 def write_board(
-    entries: Sequence[Entry], output: str | os.PathLike[str], metric: str = DEFAULT_METRIC, *, overwrite: bool = False
+    entries: Sequence[Entry], output: str | os.PathLike[str], metric: str | None = None, *, overwrite: bool = False
 ) -> list[Path]:
     """Write README.md, index.html and entries/*.json into ``output``, listed in its render manifest.
+
+    Each board ranks by ``metric``, or where it is None by its version's (``ranking.default_metric``).
 
     A file there that render did not write is refused (``OutputExistsError``) unless ``overwrite``
     (``softprop_data.leaderboard.published``); other siblings are left alone. Returns the paths

@@ -2,7 +2,9 @@
 
 Nothing a submitter claims is trusted: every score comes from ``score_submission`` run here on
 the submitted clouds. A submission already on the board (same sha256, dataset, split, part and
-metric version) is found before scoring and reported, never stored twice.
+metric version) is found before scoring and reported, never stored twice. A trained model's
+predictions are accepted on the boards of its training identity (or, for submissions that record
+only the split they trained on, on that split's board).
 
 On a board whose dataset carries noiseless truth (its results have a ``floor``), the first entry's
 submit also scores the oracle at 10,000 points (``scoring.score_floor``); that floor row is stored
@@ -29,6 +31,7 @@ from softprop_data.leaderboard.versions import FLOOR_POINTS, RESCORE, is_legacy
 
 if TYPE_CHECKING:
     from softprop_data.scoring.results import ScoreResults
+    from softprop_data.splits import SplitManifest
 
 __all__ = ["ImportSummary", "import_entries", "submit"]
 
@@ -62,12 +65,28 @@ def _identity(dataset: PathLike, labels: PathLike | None) -> tuple[str, str]:
         return opened.name, opened.fingerprint
 
 
-def _check_training_split(submission: Path, split: Path, split_sha: str) -> None:
-    """A model trained on another split may have learnt this board's test frames: refuse its predictions."""
+def _check_training_split(submission: Path, split: Path, split_sha: str, manifest: SplitManifest) -> None:
+    """A model trained on another split may have learnt this board's test frames: refuse its predictions.
+
+    A submission's ``training_identity`` (submission 1.1) decides where it is given: every board whose
+    split has the same training identity (the same dataset, train and val parts, as a v3 preset's two
+    boards) accepts it, any other refuses it. Without one, ``training_split_sha256`` must be this
+    board's split; a submission that records neither is accepted (a method that learns nothing).
+    """
     from softprop_data.scoring.submission import open_submission
+    from softprop_data.splits import training_identity
 
     with open_submission(submission) as opened:
-        trained_on = opened.training_split_sha256
+        trained_on, identity = opened.training_split_sha256, opened.training_identity
+    if identity is not None:
+        board = training_identity(manifest)
+        if identity != board:
+            raise LeaderboardError(
+                f"{submission}: the model's training identity is {identity}, not {board}, that of this board's "
+                f"split {split}: it learnt from other train or val frames and may have seen the test frames; "
+                f"train on {split} (or a board of the same training identity) and predict again"
+            )
+        return
     if trained_on is not None and trained_on != split_sha:
         raise LeaderboardError(
             f"{submission}: the model was trained on the split {trained_on[:12]}…, not this board's split "
@@ -178,7 +197,7 @@ def submit(
         raise LeaderboardError(f"{submission_path}: no such submission file")
     manifest = read_manifest(split)
     split_sha = manifest_sha256(split)
-    _check_training_split(submission_path, Path(split), split_sha)
+    _check_training_split(submission_path, Path(split), split_sha, manifest)
     dataset_name, fingerprint = _identity(dataset, labels)
     found = _find(store, (_sha256(submission_path), fingerprint, split_sha, part, _metric_version()))
     if found is not None:

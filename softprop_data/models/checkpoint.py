@@ -1,13 +1,13 @@
 """Run folders: the network's config as JSON, its weights as a plain state dict.
 
 A run folder holds ``run.json`` (model and training config, the dataset's fingerprint and
-normalisation, the split's sha256, the part trained on, the softprop-data version, and one history
-row per evaluation), ``training_frames.json`` (the uids of the frames trained on, which run.json
-names, so that ``predict`` refuses to score them), ``last.pt`` (model, optimiser, global step,
-random states and the history, to resume exactly: ``LAST_FORMAT``), ``best.pt`` (the model with the
-lowest validation loss) and the learning curves (``curves.py``). ``run.json`` is read through
-``softprop_data.textio`` (size-limited, regular files only) and every field is held to its range
-(``run_checks``) before anything is built from it.
+normalisation, the split's sha256 and training identity (1.2), the part trained on, the
+softprop-data version, and one history row per evaluation), ``training_frames.json`` (the uids of the frames
+trained on, which run.json names, so that ``predict`` refuses to score them), ``last.pt`` (model,
+optimiser, global step, random states and the history, to resume exactly: ``LAST_FORMAT``),
+``best.pt`` (the model with the lowest validation loss) and the learning curves (``curves.py``).
+``run.json`` is read through ``softprop_data.textio`` (size-limited, regular files only) and every
+field is held to its range (``run_checks``) before anything is built from it.
 Checkpoints are read with ``torch.load(weights_only=True)``: only tensors and plain
 containers load, never arbitrary objects, so a checkpoint from elsewhere cannot run code.
 """
@@ -52,7 +52,7 @@ __all__ = [
 
 RUN_FILE = "run.json"
 RUN_SCHEMA = "softprop-run"
-RUN_VERSION = "1.1.0"  # 1.1: history rows by step, version, selection; 1.0 runs still read
+RUN_VERSION = "1.2.0"  # 1.1: history rows by step, version, selection; 1.2: training_identity; 1.0, 1.1 still read
 RUN_LIMIT_BYTES = 64 * 1024 * 1024  # far beyond the history of a million epochs
 TRAINING_FRAMES_FILE = "training_frames.json"
 TRAINING_FRAMES_SCHEMA = "softprop-training-frames"
@@ -139,6 +139,7 @@ class RunDescription(_RunKeys, total=False):
     steps_per_epoch: int
     selection: str  # "val": best.pt by the val part's loss; "train": no val part, by the training loss
     environments: list[dict[str, Any]]  # from_step, torch version, threads, device: what a bit-exact rerun needs
+    training_identity: str  # 1.2: the split's training identity (softprop_data.splits.training_identity)
 
 
 def write_run(folder: Path, run: RunDescription) -> None:

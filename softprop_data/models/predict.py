@@ -10,8 +10,10 @@ by the frames) and the hardware.
 A run never scores the frames it trained on: ``predict`` refuses a part that holds any of the
 uids in the run's ``training_frames.json`` (when the split is of the same dataset), so a random
 split made after a session-split run cannot leak. The val part of the training split is allowed.
-The submission records the training split's sha256 (``training_split_sha256``), which
-``leaderboard submit`` compares with the board's split.
+The submission records the training split's sha256 (``training_split_sha256``) and its training
+identity (``training_identity``, from run.json 1.2), which ``leaderboard submit`` compares with the
+board's: a run trained on one board's manifest of a v3 preset predicts the other board's test part
+(the same train and val parts, disjoint test sessions) and is scored there too.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from softprop_data.models.network import ShapeNetwork
 from softprop_data.models.run_checks import range_problem
 from softprop_data.models.train import pick_device, prototype_points
 from softprop_data.scoring.submission import SubmissionInfo, SubmissionWriter
-from softprop_data.splits import manifest_sha256, read_manifest
+from softprop_data.splits import manifest_sha256, read_manifest, training_identity
 
 __all__ = ["PredictionSummary", "hardware_name", "predict", "prepare_network", "refuse_trained_frames"]
 
@@ -128,13 +130,15 @@ def predict(
     _check_fits(network, data, run_dir)
     center = np.asarray(run["normalization"]["center"], dtype=np.float32)
     scale = float(run["normalization"]["scale"])
+    split_sha256 = manifest_sha256(split_path)
     info = SubmissionInfo(
         method=str(run.get("method") or network.config.model),
         dataset_fingerprint=data.fingerprint,
-        split_sha256=manifest_sha256(split_path),
+        split_sha256=split_sha256,
         description=f"softprop-data reference model {network.config.model} ({run_dir.name}, {which} checkpoint)",
         hardware=hardware_name(torch_device),
         training_split_sha256=run["split_sha256"],
+        training_identity=_run_identity(run, split_path, split_sha256),
     )
     views = list(network.config.outputs)
     writer = SubmissionWriter(output, info, views)  # holds the clouds; writes only at close
@@ -148,6 +152,15 @@ def predict(
     writer.info = SubmissionInfo(**{**info.__dict__, "runtime_ms_per_frame": runtime_ms})
     writer.close()
     return PredictionSummary(str(output), info.method, len(data), points, runtime_ms, info.hardware)
+
+
+def _run_identity(run: RunDescription, split_path: str | os.PathLike[str], split_sha256: str) -> str | None:
+    """The run's training identity: run.json's (1.2), else that of the split predicted when it is the run's own."""
+    if "training_identity" in run:
+        return run["training_identity"]
+    if split_sha256 == run["split_sha256"]:
+        return training_identity(read_manifest(split_path))
+    return None  # an older run predicting another split: only training_split_sha256 says what it learnt from
 
 
 def _trained_uids(run_dir: Path, run: RunDescription, split_path: Path, same_split: bool) -> set[str]:

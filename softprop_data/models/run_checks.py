@@ -185,6 +185,8 @@ def _check_record(run: Mapping[str, Any], where: str) -> None:
     fields.text("dataset_fingerprint")
     fields.text("split")
     fields.text("split_sha256", pattern=_HEX64)
+    if "training_identity" in run:  # run 1.2
+        fields.text("training_identity", pattern=_HEX64)
     history = fields.get("history")
     if not isinstance(history, list) or range_problem(len(history), "history") is not None:
         raise fields.wrong("history", "is not a list of at most 1,000,000 epoch records")

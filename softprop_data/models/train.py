@@ -47,7 +47,7 @@ from softprop_data.models.order import restore_random_states
 from softprop_data.models.placement import Placer
 from softprop_data.models.prototypes import make_prototype
 from softprop_data.models.resume import ResumeError, check_resumable, restore_last
-from softprop_data.splits import manifest_sha256, read_manifest
+from softprop_data.splits import manifest_sha256, read_manifest, training_identity
 
 __all__ = [
     "DEFAULT_EPOCHS",
@@ -155,6 +155,7 @@ def _fresh_run(
         dataset_fingerprint=train_set.fingerprint,
         split=str(split_path),
         split_sha256=manifest_sha256(split_path),
+        training_identity=training_identity(read_manifest(split_path)),
         normalization=RunNormalization(center=[float(value) for value in train_set.center], scale=train_set.scale),
         parameters=_parameter_counts(network),
         history=[],
@@ -221,6 +222,8 @@ def _train(
     body = state.get("body") or (_body_source(dataset_path) if config.prototype == "body" else {})
     prototype = prototype_points(config.prototype, config.points, body).to(device)
     run = stored if stored is not None else _fresh_run(dataset_path, split_path, train_set, config, network)
+    if "training_identity" not in run:  # a run written before 1.2, resumed on its own split (check_resumable)
+        run["training_identity"] = training_identity(read_manifest(split_path))
     if "knn_stored_floats" not in run:
         run["knn_stored_floats"] = _knn_stored_floats(dataset_path, train_set)
     steps_per_epoch = math.ceil(len(train_set) / config.batch_size)

@@ -1,9 +1,12 @@
-"""The submission format (``schemas/submission-1.0.json``): predicted clouds per frame and view.
+"""The submission format (``schemas/submission-1.1.json``): predicted clouds per frame and view.
 
 An HDF5 file: root attributes ``schema`` = "softprop-submission", ``schema_version``, ``method``,
 ``dataset_fingerprint``, ``split_sha256`` (and optionally ``description``,
-``runtime_ms_per_frame``, ``hardware`` and ``training_split_sha256``, the sha256 of the split the
-model trained on, which the leaderboard compares with its own); ``/frame_uid`` (N,) UTF-8; and per view
+``runtime_ms_per_frame``, ``hardware``, ``training_split_sha256``, the sha256 of the split the
+model trained on, and, version 1.1, ``training_identity``, that split's training identity
+(``softprop_data.splits.training_identity``), which the leaderboard compares with its board's: a
+submission with it is accepted on every board of that identity, one with only
+``training_split_sha256`` on its own split's board); ``/frame_uid`` (N,) UTF-8; and per view
 ``/views/<view>/points`` (P, 3) float32 mm in the body frame with ``/views/<view>/offsets``
 (N+1,) int64. The view ``all`` is one prediction scored against every present view.
 
@@ -16,6 +19,7 @@ too (``softprop_data.format.safety``), and sizes are checked against limits befo
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,10 +46,12 @@ __all__ = [
 ]
 
 SUBMISSION_SCHEMA = "softprop-submission"
-SUBMISSION_VERSION = "1.0.0"
+SUBMISSION_VERSION = "1.1.0"  # 1.1: training_identity; a submission without it is written as 1.0.0, as before
+SUBMISSION_VERSION_PLAIN = "1.0.0"
 ALL_VIEWS = "all"
 MAX_POINTS = 200_000_000  # 2.4 GB of float32 xyz: far beyond any benchmark split
 MAX_FRAMES = 10_000_000
+_HEX64 = re.compile(r"[0-9a-f]{64}")
 
 Default = TypeVar("Default", str, None)
 
@@ -60,6 +66,7 @@ class SubmissionInfo:
     hardware: str = ""
     extra: Mapping[str, Any] = field(default_factory=dict)
     training_split_sha256: str | None = None  # the split a trained model learnt from; None: not recorded
+    training_identity: str | None = None  # that split's training identity (1.1); None: not recorded
 
 
 class SubmissionWriter:
@@ -101,7 +108,8 @@ class SubmissionWriter:
         try:
             with h5py.File(self._temporary, "w", libver=("earliest", "v110")) as file:
                 file.attrs["schema"] = SUBMISSION_SCHEMA
-                file.attrs["schema_version"] = SUBMISSION_VERSION
+                identity = self.info.training_identity
+                file.attrs["schema_version"] = SUBMISSION_VERSION if identity is not None else SUBMISSION_VERSION_PLAIN
                 file.attrs["method"] = self.info.method
                 file.attrs["dataset_fingerprint"] = self.info.dataset_fingerprint
                 file.attrs["split_sha256"] = self.info.split_sha256
@@ -111,6 +119,8 @@ class SubmissionWriter:
                     file.attrs["runtime_ms_per_frame"] = float(self.info.runtime_ms_per_frame)
                 if self.info.training_split_sha256 is not None:
                     file.attrs["training_split_sha256"] = self.info.training_split_sha256
+                if identity is not None:
+                    file.attrs["training_identity"] = identity
                 file.create_dataset("frame_uid", data=np.array(self._uids, dtype=h5py.string_dtype("utf-8")))
                 for view, clouds in self._points.items():
                     offsets = np.concatenate([[0], np.cumsum([len(cloud) for cloud in clouds])]).astype(np.int64)
@@ -136,6 +146,16 @@ def _text(file: h5py.File, name: str, where: str, default: Default) -> str | Def
         return attribute_text(value)
     except UnicodeDecodeError:
         raise SubmissionError(f"{where}: /@{name} is not UTF-8 text; write it with SubmissionWriter") from None
+
+
+def _identity(file: h5py.File, where: str) -> str | None:
+    """``training_identity`` (1.1): absent, or 64 lowercase hex digits (it is printed in refusals: no other text)."""
+    value = _text(file, "training_identity", where, None)
+    if value is not None and not _HEX64.fullmatch(value):
+        raise SubmissionError(
+            f"{where}: /@training_identity is not 64 lowercase hex digits (a sha256); write it with SubmissionWriter"
+        )
+    return value
 
 
 def _runtime(file: h5py.File, where: str) -> float | None:
@@ -173,6 +193,7 @@ class SubmissionReader:
             runtime_ms_per_frame=_runtime(file, where),
             hardware=_text(file, "hardware", where, ""),
             training_split_sha256=_text(file, "training_split_sha256", where, None),
+            training_identity=_identity(file, where),
         )
         if not self.info.method:
             raise SubmissionError(f"{where}: /@method is missing; name the method")
@@ -183,6 +204,11 @@ class SubmissionReader:
     def training_split_sha256(self) -> str | None:
         """The sha256 of the split the model was trained on, or None where the submission does not say."""
         return self.info.training_split_sha256
+
+    @property
+    def training_identity(self) -> str | None:
+        """The training identity of the split the model was trained on (1.1), or None where it does not say."""
+        return self.info.training_identity
 
     def _uids(self, where: str) -> list[str]:
         node = self._file.get("frame_uid")

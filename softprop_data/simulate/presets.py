@@ -130,8 +130,8 @@ class Preset:
         )
         if self.generation >= 2:  # v3 simulates v2's bodies, Kinect and curation
             config = dataclasses.replace(config, generation=2, roles=self.roles)
-        if self.session_frames:
-            config = dataclasses.replace(config, session_frames=self.session_frames_at(scale))
+        if self.generation >= 3:  # v3 stores poses that are the same on every CPU
+            config = dataclasses.replace(config, session_frames=self.session_frames_at(scale), portable_poses=True)
         return dataclasses.replace(config, **overrides) if overrides else config
 
     def to_dict(self) -> dict[str, Any]:

@@ -12,18 +12,13 @@ Everything is a deterministic function of the configuration (seed included).
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import json
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 from datetime import datetime, timezone
-from typing import Any, Literal, NamedTuple, TypedDict
+from typing import Any, NamedTuple, TypedDict
 
 import numpy as np
 import numpy.typing as npt
 
-from softprop_data.errors import SoftPropError
 from softprop_data.records.dataset import (
     Body,
     BodyPose,
@@ -46,18 +41,26 @@ from softprop_data.records.messages import (
     PoseMessage,
     StreamSpec,
 )
-from softprop_data.simulate.bodies import BODIES, SoftBody, make_body
+from softprop_data.simulate.bodies import SoftBody, make_body
 from softprop_data.simulate.bodies_v2 import make_body_v2
+from softprop_data.simulate.config import (
+    DEFAULT_IMAGE_SIZE,
+    MIN_DEPTH_SIZE,
+    MIN_IMAGE_SIZE,
+    POSE_DECIMALS,
+    ClockModel,
+    SimulationConfig,
+    SimulationError,
+)
 from softprop_data.simulate.geometry import intrinsics_from_fov
 from softprop_data.simulate.meshes import TriangleMesh, surface_samples
 from softprop_data.simulate.motion import Operator, SmoothSignal, frame_counts, make_operators
-from softprop_data.simulate.programmes import ROLES, Programme, Role, draw_programme
+from softprop_data.simulate.programmes import Programme, Role, draw_programme
 from softprop_data.simulate.recording import RigDescription, SessionRecording, TagLayout
 from softprop_data.simulate.render import (
     ExternalRender,
     FrameScene,
     KinectModel,
-    KinectNoise,
     render_external,
     render_internal,
 )
@@ -73,10 +76,6 @@ __all__ = [
     "SimulationError",
 ]
 
-DEFAULT_IMAGE_SIZE = 64
-"""Internal images are 64x64 by default: fast on a CPU, and the paper found 16x16 enough."""
-MIN_IMAGE_SIZE = 8
-MIN_DEPTH_SIZE = 16
 _SESSION_EPOCH = datetime(2026, 3, 2, 9, 0, tzinfo=timezone.utc)
 
 
@@ -85,129 +84,6 @@ class ClockTimes(TypedDict):
 
     stamp_ns: list[int]
     true_ns: list[int]
-
-
-class SimulationError(SoftPropError):
-    """The simulator was asked for something it cannot make."""
-
-
-@dataclass(frozen=True)
-class ClockModel:
-    """A sensor clock: stamp = true capture time + offset + jitter; some frames never arrive."""
-
-    offset_ns: int = 0
-    jitter_ns: float = 0.0
-    drop_rate: float = 0.0
-
-    def stamp(self, start_ns: int, true_s: float, rng: np.random.Generator) -> int:
-        """The stamp of a capture at ``true_s`` seconds into a session that started at ``start_ns``."""
-        return start_ns + round(true_s * 1e9) + self.offset_ns + round(rng.normal(0, self.jitter_ns))
-
-
-@dataclass(frozen=True)
-class SimulationConfig:
-    """What to simulate. ``frames`` is the total over all sessions."""
-
-    body: Literal["balloon", "toy", "finger"]
-    frames: int = 400
-    sessions: int = 4
-    seed: int = 0
-    image_size: tuple[int, int] = (DEFAULT_IMAGE_SIZE, DEFAULT_IMAGE_SIZE)
-    fov_deg: float | None = None  # internal cameras; None = the body's own choice
-    views: int = 1
-    depth_size: tuple[int, int] = (320, 240)
-    depth_fov_deg: float = 58.0
-    max_points: int = 4096
-    rate_hz: float = 30.0
-    kinect_rate_hz: float = 30.0
-    prototype_points: int = 2048
-    internal_clock: ClockModel = field(default_factory=lambda: ClockModel(0, 300_000.0, 0.01))
-    kinect_clock: ClockModel = field(default_factory=lambda: ClockModel(12_500_000, 1_000_000.0, 0.01))
-    noise: KinectNoise = field(default_factory=KinectNoise)
-    generation: Literal[1, 2] = 1  # 2: the v2 bodies and motion programmes (softprop_data.simulate.programmes)
-    roles: tuple[Role, ...] = ()  # generation 2: each session's role (train, val, test); empty: all train
-    fixed_cameras: bool = False  # generation 2: internal cameras stay at their rest pose (an ablation)
-    session_frames: tuple[int, ...] = ()  # generation 2: frames of each session (summing to frames); empty: equal
-
-    def check(self) -> None:
-        """Raise ``SimulationError`` naming the bad option."""
-        if self.body not in BODIES:
-            raise SimulationError(f"unknown body {self.body!r}; choose one of {sorted(BODIES)}")
-        if self.frames < 1 or self.sessions < 1:
-            raise SimulationError("frames and sessions must each be at least 1")
-        if self.frames < self.sessions:
-            raise SimulationError(
-                f"{self.frames} frames cannot fill {self.sessions} sessions; give at least one frame per session"
-            )
-        if min(self.image_size) < MIN_IMAGE_SIZE:
-            raise SimulationError(
-                f"internal image size {self.image_size} is too small to render; "
-                f"use at least {MIN_IMAGE_SIZE}x{MIN_IMAGE_SIZE}"
-            )
-        if min(self.depth_size) < MIN_DEPTH_SIZE:
-            raise SimulationError(
-                f"depth size {self.depth_size} is too small to render; use at least {MIN_DEPTH_SIZE}x{MIN_DEPTH_SIZE}"
-            )
-        if self.views not in (1, 2):
-            raise SimulationError(f"views must be 1 or 2, not {self.views}")
-        if self.generation not in (1, 2):
-            raise SimulationError(f"generation must be 1 or 2, not {self.generation}")
-        if self.generation == 1 and (self.roles or self.fixed_cameras):
-            raise SimulationError("roles and fixed_cameras are generation-2 options; set generation=2 (a v2 preset)")
-        if self.roles and (len(self.roles) != self.sessions or not set(self.roles) <= set(ROLES)):
-            raise SimulationError(
-                f"roles {self.roles} must give one of {', '.join(ROLES)} for each of the {self.sessions} sessions"
-            )
-        if "interp" in self.roles and "train" not in self.roles:
-            raise SimulationError("an interp session repeats a training session; give at least one train role")
-        self._check_session_frames()
-
-    def _check_session_frames(self) -> None:
-        if not self.session_frames:
-            return
-        if self.generation == 1:
-            raise SimulationError("session_frames is a generation-2 option; set generation=2 (a v2 or v3 preset)")
-        if len(self.session_frames) != self.sessions or min(self.session_frames) < 1:
-            raise SimulationError(
-                f"session_frames {self.session_frames} must give at least one frame for each of the "
-                f"{self.sessions} sessions"
-            )
-        if sum(self.session_frames) != self.frames:
-            raise SimulationError(f"session_frames {self.session_frames} must sum to frames ({self.frames})")
-
-    def to_dict(self) -> dict[str, Any]:
-        """Every option; the generation-2 ones only when set, so a v1 configuration hashes as it always did."""
-        values = dataclasses.asdict(self)
-        for name in _GENERATION_2_FIELDS:
-            if values[name] == _DEFAULTS[name]:
-                del values[name]
-        return values
-
-    @classmethod
-    def from_dict(cls, values: dict[str, Any]) -> SimulationConfig:
-        """The configuration :meth:`to_dict` gave (after a JSON round trip: lists back to tuples)."""
-        nested = {"internal_clock": ClockModel, "kinect_clock": ClockModel, "noise": KinectNoise}
-        fields = {item.name for item in dataclasses.fields(cls)}
-        unknown = set(values) - fields
-        if unknown:
-            raise SimulationError(f"unknown simulation options {sorted(unknown)}; known: {sorted(fields)}")
-        given: dict[str, Any] = {}
-        for name, value in values.items():
-            if name in nested:
-                given[name] = nested[name](**value)
-            else:
-                given[name] = tuple(value) if isinstance(value, list) else value
-        return cls(**given)
-
-    def sha256(self) -> str:
-        """The simulator's source hash: a sha256 of the canonical configuration."""
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode("utf-8")).hexdigest()
-
-
-_GENERATION_2_FIELDS = ("generation", "roles", "fixed_cameras", "session_frames")
-_DEFAULTS = {
-    item.name: item.default for item in dataclasses.fields(SimulationConfig) if item.name in _GENERATION_2_FIELDS
-}
 
 
 class _Scene(NamedTuple):
@@ -374,12 +250,19 @@ class Simulation:
         state = programme.at(time_s)
         deformed = self.body.pose(state, programme.params)  # type: ignore[attr-defined]
         world_body = self.body.world_pose(state["held"]) if "held" in state else np.eye(4)
+        if self.config.portable_poses:
+            world_body = np.round(world_body, POSE_DECIMALS)
         body = TriangleMesh(deformed.vertices, self.body.rest.faces)
         scene = FrameScene(body, deformed.occluders, self._background, self.body.tags, world_body)
         return _Scene(scene, None if self.config.fixed_cameras else deformed.cameras)
 
     def _render_view(
-        self, scene: _Scene, view: ExternalView, rng: np.random.Generator, with_classes: bool, cloud_only: bool
+        self,
+        scene: _Scene,
+        view: ExternalView,
+        rng: np.random.Generator,
+        with_classes: bool,
+        cloud_only: bool = False,
     ) -> ExternalRender:
         """One capture; ``cloud_only`` (v2 frames, whose depth image is not kept) tests the projector's shadow only
         where the cloud, its curation and the pixel classes read the depth (:func:`render_external`)."""

@@ -11,7 +11,8 @@ Methods (``make_split``, ``softprop_data.splits.methods``):
   folds); ``fold`` is the test fold.
 
 The manifest (``manifest``) records the method, parameters, fingerprint, parts and the leakage
-report (``leakage``); ``official_split`` writes a preset's published split (``official``).
+report (``leakage``); ``official_split`` writes a preset's published split (``official``), for a v3
+preset one per board, whose train and val parts, and so whose ``training_identity``, are the same.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from softprop_data.splits.manifest import (
     cited_fingerprint,
     manifest_sha256,
     read_manifest,
+    training_identity,
+    with_training_identity,
     write_manifest,
 )
 from softprop_data.splits.methods import METHODS, Method, SplitOptions
@@ -50,6 +53,8 @@ __all__ = [
     "official_split",
     "read_manifest",
     "split_with",
+    "training_identity",
+    "with_training_identity",
     "write_manifest",
     "write_split",
 ]

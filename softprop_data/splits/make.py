@@ -44,6 +44,7 @@ def make_split(
     val_ratio: float = 0.0,
     test_sessions: Sequence[str] = (),
     val_sessions: Sequence[str] = (),
+    dropped_sessions: Sequence[str] = (),
     fold: int = 0,
     folds: int = 5,
     by: str = "deformation",
@@ -68,6 +69,7 @@ def make_split(
         block_s=float(block_s),
         gap_ms=float(gap_ms),
         val_sessions=tuple(val_sessions),
+        dropped_sessions=tuple(dropped_sessions),
     )
     return split_with(
         dataset_path, method, options, seed=seed, name=name, leakage=leakage, shape=shape, progress=progress

@@ -1,17 +1,21 @@
-"""The split manifest (``schemas/split-1.1.json``): its records, reading and writing, and the checks against data.
+"""The split manifest (``schemas/split-1.2.json``): its records, reading and writing, and the checks against data.
 
 The manifest records the method and parameters, the dataset fingerprint, each part's sorted frame
 uids and sessions, counts and the leakage report. Its own sha256 (of the file's bytes) is what
 submissions and results cite. A manifest is version 1.1.0 only when its leakage report carries the
 shape-space figure (``shape_near_duplicate_fraction``, ``shape_threshold_mm``, ``shape_distance``);
-without it the document is exactly a 1.0.0 manifest, byte for byte (``split --preset X-v1``).
+without it the document is exactly a 1.0.0 manifest, byte for byte (``split --preset X-v1``). It is
+version 1.2.0 when it records its ``training_identity`` (``split --preset X-v3 --board B``): the
+sha256 of what a model may learn from, the dataset fingerprint and the train and val uids
+(``training_identity``), equal for every manifest with the same training part, so that one trained
+model is scored on both boards of a v3 preset.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +31,9 @@ __all__ = [
     "SHAPE_FIELDS",
     "SPLIT_FORMAT",
     "SPLIT_VERSION",
+    "SPLIT_VERSION_IDENTITY",
     "SPLIT_VERSION_SHAPE",
+    "TRAINING_IDENTITY_HEADER",
     "LeakageReport",
     "SplitManifest",
     "SplitPart",
@@ -35,12 +41,17 @@ __all__ = [
     "cited_fingerprint",
     "manifest_sha256",
     "read_manifest",
+    "training_identity",
+    "with_training_identity",
     "write_manifest",
 ]
 
 SPLIT_FORMAT = "softprop-split"
 SPLIT_VERSION = "1.0.0"
 SPLIT_VERSION_SHAPE = "1.1.0"  # a leakage report with the shape-space figure
+SPLIT_VERSION_IDENTITY = "1.2.0"  # the manifest records its training identity
+TRAINING_IDENTITY_HEADER = "softprop-training-identity/1"
+TRAINING_PARTS = ("train", "val")  # what a model may learn from (val: model selection)
 SHAPE_FIELDS = ("shape_near_duplicate_fraction", "shape_threshold_mm", "shape_distance")
 PART_ORDER = ("train", "val", "test", "dropped")
 
@@ -95,6 +106,7 @@ class SplitManifest:
     format: str = SPLIT_FORMAT
     version: str = SPLIT_VERSION
     counts: dict[str, int] = field(default_factory=dict)
+    training_identity: str | None = None  # manifest 1.2: training_identity(self), recorded
 
     def part(self, name: str) -> SplitPart:
         for part in self.parts:
@@ -107,6 +119,8 @@ class SplitManifest:
         document["counts"] = {part.name: len(part.frame_uids) for part in self.parts}
         document["parts"] = {part.pop("name"): part for part in document["parts"]}
         document["leakage"] = None if self.leakage is None else self.leakage.to_dict()
+        if self.training_identity is None:  # a 1.0 or 1.1 manifest, byte for byte
+            del document["training_identity"]
         return document
 
     @classmethod
@@ -130,11 +144,34 @@ class SplitManifest:
                 format=document["format"],
                 version=document["version"],
                 counts=dict(document.get("counts", {})),
+                training_identity=document.get("training_identity"),
             )
         except (KeyError, TypeError, ValueError, AttributeError) as error:
             raise SplitError(
                 f"{where}: not a split manifest ({error!r} missing or wrong); make it with softprop-data split"
             ) from None
+
+
+def training_identity(manifest: SplitManifest) -> str:
+    """The sha256 of what a model trained on this split learnt from: the fingerprint and the train and val uids.
+
+    The hashed text is UTF-8, one item a line, each line ending in ``\\n``: the header
+    ``softprop-training-identity/1``, then ``dataset_fingerprint <64 hex>``, then for ``train`` and then
+    ``val`` the line ``<part> <count>`` followed by the part's uids sorted (by code point: uids are
+    ASCII), one a line; a split without a val part gives ``val 0``. Test and dropped parts, the name,
+    the method and the leakage report do not enter it.
+    """
+    lines = [TRAINING_IDENTITY_HEADER, f"dataset_fingerprint {manifest.dataset_fingerprint}"]
+    names = {part.name for part in manifest.parts}
+    for name in TRAINING_PARTS:
+        uids = sorted(manifest.part(name).frame_uids) if name in names else []
+        lines += [f"{name} {len(uids)}", *uids]
+    return hashlib.sha256(("\n".join(lines) + "\n").encode("utf-8")).hexdigest()
+
+
+def with_training_identity(manifest: SplitManifest) -> SplitManifest:
+    """The manifest recording its training identity (version 1.2.0)."""
+    return replace(manifest, training_identity=training_identity(manifest), version=SPLIT_VERSION_IDENTITY)
 
 
 def write_manifest(manifest: SplitManifest, path: str | os.PathLike[str]) -> str:
@@ -174,6 +211,11 @@ def read_manifest(path: str | os.PathLike[str]) -> SplitManifest:
             if uid in seen:
                 raise SplitError(f"{where}: frame {uid} is in both {seen[uid]} and {part.name}; parts must not overlap")
             seen[uid] = part.name
+    if manifest.training_identity is not None and manifest.training_identity != training_identity(manifest):
+        raise SplitError(
+            f"{where}: training_identity {manifest.training_identity[:12]}… is not that of its train and val parts "
+            f"({training_identity(manifest)[:12]}…); the manifest was edited, so make it again with softprop-data split"
+        )
     return manifest
 
 

@@ -91,7 +91,7 @@ def _check_parameters(parameters: Any, where: str) -> None:
             raise _refuse(where, field("ratio"), f"is {_shown(ratio)}, not two positive numbers [train, test]")
     if "val_ratio" in parameters:
         _number(parameters["val_ratio"], where, field("val_ratio"), lambda x: 0 <= x < 1, "a number in [0, 1)")
-    for sessions in ("test_sessions", "val_sessions"):
+    for sessions in ("test_sessions", "val_sessions", "dropped_sessions"):
         if sessions in parameters:
             _names(parameters[sessions], where, field(sessions), NAME_PATTERN)
     if "fold" in parameters:
@@ -178,3 +178,5 @@ def check_document(document: dict[str, Any], where: str) -> None:
     _check_parts(document["parts"], where)
     _check_counts(document.get("counts", {}), where)
     _check_leakage(document.get("leakage"), where)
+    if "training_identity" in document:  # manifest 1.2
+        _text(document["training_identity"], where, "training_identity", pattern=_HEX64)

@@ -44,6 +44,7 @@ class SplitOptions:
     block_s: float = 5.0  # temporal/kfold: block length
     gap_ms: float = 0.0  # temporal/kfold: frames this close to another part are dropped
     val_sessions: tuple[str, ...] = ()  # session: these sessions are the val part (recorded only when given)
+    dropped_sessions: tuple[str, ...] = ()  # session: these sessions go to dropped (recorded only when given)
 
     def parameters(self, method: str) -> dict[str, Any]:
         """The options ``method`` reads, as the manifest records them (lists for sequences)."""
@@ -60,6 +61,8 @@ class SplitOptions:
         chosen = {key: value for key, value in document.items() if key in _USED[method]}
         if method == "session" and self.val_sessions:  # left out when empty: a 1.0 manifest stays byte for byte
             chosen["val_sessions"] = list(self.val_sessions)
+        if method == "session" and self.dropped_sessions:  # a v3 board: the other board's test sessions
+            chosen["dropped_sessions"] = list(self.dropped_sessions)
         return chosen
 
 
@@ -187,21 +190,31 @@ def _session_attribute(dataset: SoftPropDataset, attribute: str) -> dict[str, st
 
 def _session(dataset: SoftPropDataset, frames: Frames, salt: str, options: SplitOptions) -> list[str]:
     names = list(dataset.sessions)
-    unknown = sorted(set(options.test_sessions + options.val_sessions) - set(names))
+    named = {"test": options.test_sessions, "val": options.val_sessions, "dropped": options.dropped_sessions}
+    unknown = sorted({session for sessions in named.values() for session in sessions} - set(names))
     if unknown:
         raise SplitError(f"{dataset.path}: no sessions {unknown}; the dataset has {names}")
-    both = sorted(set(options.test_sessions) & set(options.val_sessions))
-    if both:
-        raise SplitError(f"{dataset.path}: session {both[0]} is named for both test and val; name it for one")
+    for first, second in (("test", "val"), ("test", "dropped"), ("val", "dropped")):
+        both = sorted(set(named[first]) & set(named[second]))
+        if both:
+            raise SplitError(
+                f"{dataset.path}: session {both[0]} is named for both {first} and {second}; name it for one"
+            )
+    dropped_sessions, val_sessions = set(options.dropped_sessions), set(options.val_sessions)
     if options.test_sessions:
         test_sessions = set(options.test_sessions)
     else:
         fold = _folds(names, salt, len(names))
         test_sessions = {name for name, number in fold.items() if number == options.fold % len(names)}
-        test_sessions -= set(options.val_sessions)
-    val_sessions = set(options.val_sessions)
+        test_sessions -= val_sessions | dropped_sessions
     return [
-        "test" if session in test_sessions else "val" if session in val_sessions else "train"
+        "test"
+        if session in test_sessions
+        else "val"
+        if session in val_sessions
+        else "dropped"
+        if session in dropped_sessions
+        else "train"
         for session in frames.sessions
     ]
 

@@ -69,7 +69,12 @@ SCORING_FINGERPRINT = "c" * 64
 
 def fake_floor(hausdorff: float, points: int | str = 10_000) -> dict[str, Any]:
     """A floor shaped like results.json's (and a board's floor row): the oracle's scores."""
-    metrics = {"hausdorff_mm": _stats(hausdorff), "chamfer_mm": _stats(hausdorff / 10), "hd95_mm": _stats(hausdorff)}
+    metrics = {
+        "hausdorff_mm": _stats(hausdorff),
+        "chamfer_mm": _stats(hausdorff / 10),
+        "hd95_mm": _stats(hausdorff),
+        "visible_hausdorff_mm": _stats(hausdorff),  # the oracle's visible and plain numbers are the same
+    }
     return {
         "points": points,
         "metrics": metrics,
@@ -95,15 +100,18 @@ def fake_entry(
     floor: float | None = None,
     board_floor: float | None = None,
     scored: str | None = None,
+    visible: float | None = None,
 ) -> Entry:
     """An entry with results shaped like the scorer's, for ranking and rendering without scoring.
 
     ``version`` ``CURRENT`` makes a 1.1 entry: ``hd95_mm``, a scoring fingerprint, the results' floor
     (``floor``: its mean Hausdorff, None where the dataset has no truth) and the board's floor row
-    (``board_floor``).
+    (``board_floor``). ``visible``: the mean visible Hausdorff (default: ``hausdorff``, as for a sheet
+    that the view sees whole).
     """
     results: dict[str, Any] = {
         "hausdorff_mm": _stats(hausdorff),
+        "visible_hausdorff_mm": _stats(hausdorff if visible is None else visible),
         "chamfer_mm": _stats(chamfer),
         "fscore@5mm": _stats(fscore),
         "relative_error": hausdorff / 100.0,

@@ -58,8 +58,9 @@ def page(tmp_path_factory: pytest.TempPathFactory) -> Path:
         fake_entry("alpha", 5.0),
         fake_entry(SCRIPT, 9.0, description=SCRIPT),
         fake_entry("knn", 4.0, dataset="balloon", fingerprint="b" * 64),
-        fake_entry("new", 6.0, version=CURRENT, floor=1.0, board_floor=1.5),
-        fake_entry("newer", 3.0, version=CURRENT, floor=1.0, board_floor=1.5),
+        # a whole body, charged by the plain metric for its hidden side, and a sheet: 1.1 ranks by visible Hausdorff
+        fake_entry("body", 6.0, version=CURRENT, floor=1.0, board_floor=1.5, visible=2.0),
+        fake_entry("sheet", 3.0, version=CURRENT, floor=1.0, board_floor=1.5, visible=3.0),
     ]
     write_board(entries, folder)
     return folder / "index.html"
@@ -86,12 +87,16 @@ def test_the_page_shows_ranked_rows_sorts_on_click_switches_tabs_and_draws_the_c
     driver.get(page.as_uri())
     with pytest.raises(NoAlertPresentException):
         driver.switch_to.alert.text  # noqa: B018 - a submitter's <script> must never run
-    # the 1.1 board first, then the 1.0 boards by dataset name: balloon, then toy
-    assert driver.find_element(By.ID, "board-0").is_displayed() and _methods(driver, 0) == ["newer", "new"]
+    # the 1.1 board first, by visible Hausdorff, then the 1.0 boards by dataset name (balloon, toy), by plain
+    assert driver.find_element(By.ID, "board-0").is_displayed() and _methods(driver, 0) == ["body", "sheet"]
+    ranking_header = driver.find_element(By.XPATH, '//*[@id="board-0"]//table[@class="ranking"]//th[4]')
+    assert ranking_header.text == "Visible Hausdorff mean (mm)"
+    bars = [bar.size["width"] for bar in driver.find_elements(By.CSS_SELECTOR, "#board-0 svg.chart rect.bar")]
+    assert len(bars) == 2 and bars == sorted(bars)  # the chart draws what the board ranks by
     floor = driver.find_element(By.CSS_SELECTOR, "#board-0 table.ranking tfoot tr.floor")
     assert "floor (oracle, not ranked)" in floor.text
     driver.find_element(By.XPATH, '//*[@id="board-0"]//table[@class="ranking"]//th[1]/button').click()  # descending
-    assert _methods(driver, 0) == ["new", "newer"]  # sorting moves entries only: the floor stays in the footer
+    assert _methods(driver, 0) == ["sheet", "body"]  # sorting moves entries only: the floor stays in the footer
     last = driver.find_elements(By.CSS_SELECTOR, "#board-0 table.ranking tr")[-1]
     assert last.get_attribute("class") == "floor"
     toy = 2

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner, Result
-from leaderboard.board_builders import Scene, fake_entry, make_scene, write_submission
+from leaderboard.board_builders import CURRENT, Scene, fake_entry, make_scene, write_submission
 
 from softprop_data.cli import main
 from softprop_data.leaderboard.public import export_public
@@ -49,7 +49,8 @@ def test_submit_scores_the_predictions_and_stores_the_provenance(scene: Scene, t
 
 def test_a_duplicate_submission_is_reported_and_not_counted_twice(scene: Scene, tmp_path: Path) -> None:
     store, submission = tmp_path / "lb.sqlite", write_submission(scene, tmp_path / "p.h5", 1.0)
-    assert _submit(scene, store, submission, "first").exit_code == 0
+    first = _submit(scene, store, submission, "first")
+    assert first.exit_code == 0 and "visible_hausdorff_mm.mean" in first.output  # what the 1.1 board ranks by
     again = _submit(scene, store, submission, "second")
     assert again.exit_code == 0 and "already on the board" in again.output and "not counted twice" in again.output
     with LeaderboardStore(store) as opened:
@@ -175,3 +176,30 @@ def test_eight_concurrent_submit_processes_all_land_without_a_lock_error(scene: 
         assert "locked" not in err and "Traceback" not in err
     with LeaderboardStore(store) as opened:
         assert sorted(entry.method for _, entry in opened.entries()) == [f"m{index}" for index in range(8)]
+
+
+def test_render_and_show_rank_1_1_boards_by_visible_hausdorff_and_1_0_boards_by_plain(tmp_path: Path) -> None:
+    store = tmp_path / "lb.sqlite"
+    with LeaderboardStore(store) as opened:  # a sheet and a whole body whose order the two metrics reverse
+        for version in (CURRENT, "softprop-metrics/1.0"):
+            opened.add_many(
+                [
+                    fake_entry("sheet", 5.0, visible=5.0, version=version, sha=f"{version[-1]}1".ljust(64, "0")),
+                    fake_entry("body", 20.0, visible=3.0, version=version, sha=f"{version[-1]}2".ljust(64, "0")),
+                ]
+            )
+    rendered = CliRunner().invoke(main, ["leaderboard", "render", "-o", str(tmp_path / "site"), "--store", str(store)])
+    assert rendered.exit_code == 0, rendered.output
+    current, legacy = (tmp_path / "site" / "README.md").read_text().split("\n## ")[1:]
+    assert "ranked by `visible_hausdorff_mm.mean`" in current and current.index("| 1 | body |") < current.index("sheet")
+    assert "ranked by `hausdorff_mm.mean`" in legacy and legacy.index("| 1 | sheet |") < legacy.index("body")
+    assert "| Visible Hausdorff mean (mm) | Hausdorff mean (mm) |" in current  # the ranking column first
+    shown = CliRunner().invoke(main, ["leaderboard", "show", "--store", str(store), "--json"])
+    assert [(item["method"], item["metric"]) for item in json.loads(shown.output)] == [
+        ("body", "visible_hausdorff_mm.mean"),
+        ("sheet", "visible_hausdorff_mm.mean"),
+        ("sheet", "hausdorff_mm.mean"),
+        ("body", "hausdorff_mm.mean"),
+    ]
+    told = ["leaderboard", "show", "--store", str(store), "--json", "--metric", "hausdorff_mm.mean"]
+    assert [item["method"] for item in json.loads(CliRunner().invoke(main, told).output)] == ["sheet", "body"] * 2

@@ -118,3 +118,35 @@ def test_the_floor_row_is_the_earliest_entrys_never_ranked_and_absent_without_tr
     assert plain.floor is None and plain.floor_note == "no floor: the dataset carries no noiseless truth"
     (legacy,) = boards([fake_entry("knn", 5.0)])
     assert legacy.floor is None and legacy.floor_note is None  # its label already says: no floor
+
+
+def _sheet_and_body(version: str) -> list:
+    """A per-view sheet, good under both protocols, and a whole body, charged for its hidden side by the plain one."""
+    return [
+        fake_entry("sheet", 5.0, visible=5.0, version=version),
+        fake_entry("body", 20.0, visible=3.0, version=version),
+    ]
+
+
+def test_1_1_boards_rank_by_visible_hausdorff_and_1_0_boards_by_the_plain_metric() -> None:
+    current, legacy = boards([*_sheet_and_body(CURRENT), *_sheet_and_body("softprop-metrics/1.0")])
+    assert (current.metric_version, current.metric) == (CURRENT, "visible_hausdorff_mm.mean")
+    assert [(item.rank, item.entry.method, item.value) for item in current.ranked] == [
+        (1, "body", 3.0),
+        (2, "sheet", 5.0),
+    ]
+    assert (legacy.metric_version, legacy.metric) == ("softprop-metrics/1.0", "hausdorff_mm.mean")
+    assert [(item.rank, item.entry.method, item.value) for item in legacy.ranked] == [
+        (1, "sheet", 5.0),
+        (2, "body", 20.0),
+    ]
+    assert [shown["metric"] for shown in current.to_dicts()] == ["visible_hausdorff_mm.mean"] * 2
+    assert [item.entry.method for item in rank(_sheet_and_body(CURRENT))] == ["body", "sheet"]  # rank alone agrees
+    assert [item.entry.method for item in rank(_sheet_and_body("softprop-metrics/1.0"))] == ["sheet", "body"]
+
+
+def test_a_metric_given_ranks_every_board_by_it() -> None:
+    made = boards([*_sheet_and_body(CURRENT), *_sheet_and_body("softprop-metrics/1.0")], "hausdorff_mm.mean")
+    assert [[item.entry.method for item in board.ranked] for board in made] == [["sheet", "body"]] * 2
+    made = boards([*_sheet_and_body(CURRENT), *_sheet_and_body("softprop-metrics/1.0")], "visible_hausdorff_mm.mean")
+    assert [[item.entry.method for item in board.ranked] for board in made] == [["body", "sheet"]] * 2

@@ -379,7 +379,7 @@ def test_score_names_the_file_and_frame_of_nan_ground_truth(scored: dict[str, Pa
 # -- submissions ---------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("attribute", ["method", "split_sha256", "training_split_sha256"])
+@pytest.mark.parametrize("attribute", ["method", "split_sha256", "training_split_sha256", "training_identity"])
 def test_score_refuses_a_submission_attribute_that_is_not_a_string(scored: dict[str, Path], attribute: str) -> None:
     with h5py.File(scored["submission"], "r+") as file:
         file.attrs[attribute] = np.arange(5)

@@ -269,3 +269,61 @@ def test_v2_renders_are_the_same_bytes_on_an_emulated_cpu_with_other_simd_kernel
     assert {key: value for key, value in other.items() if key.startswith("v2")} == {
         key: value for key, value in native.items() if key.startswith("v2")
     }
+
+
+PRESET_SCRIPT = """
+import hashlib, json, sys
+import h5py, numpy as np
+from softprop_data.format.reader import open_dataset
+from softprop_data.simulate import simulate
+from softprop_data.simulate.presets import PRESETS
+
+path = sys.argv[2]
+simulate(PRESETS[sys.argv[1]].config(0.001), path, overwrite=True)
+with open_dataset(path) as dataset:
+    fingerprint = dataset.fingerprint
+arrays, poses = {}, {}
+with h5py.File(path, "r") as file:
+    def put(name, item):
+        if isinstance(item, h5py.Dataset) and item.dtype.kind != "O":
+            if name.endswith("pose/matrix"):
+                poses[name] = item[()].reshape(-1).tolist()
+            else:
+                arrays[name] = hashlib.sha256(np.ascontiguousarray(item[()]).tobytes()).hexdigest()
+    file.visititems(put)
+print(json.dumps({"fingerprint": fingerprint, "arrays": arrays, "poses": poses}))
+"""
+CROSS_CPU_PRESETS = ("toy-v3", "balloon-v3", "finger-v3", "toy-v2")
+
+
+@pytest.mark.skipif(
+    not os.environ.get("SOFTPROP_CROSS_CPU") or shutil.which("qemu-x86_64") is None,
+    reason="opt-in (SOFTPROP_CROSS_CPU=1, needs qemu-x86_64): several minutes per preset and emulated CPU",
+)
+@pytest.mark.parametrize("cpu", ["Haswell-v4", "SandyBridge-v2"])
+@pytest.mark.parametrize("preset", CROSS_CPU_PRESETS)
+def test_a_scaled_v3_or_v2_preset_has_the_same_content_on_an_emulated_cpu(
+    preset: str, cpu: str, tmp_path: Path
+) -> None:
+    """``simulate --preset`` end to end (one frame a session, full rendering size) under another CPU model's SIMD
+    kernels: the same fingerprint and every array (truth, pixel classes, clouds, images) the same. The float64 body
+    poses of v2 differ in their last bits (numpy's SIMD tanh, sin and cos, and BLAS, feed the held toy's pose);
+    v3 rounds them (``portable_poses``), so its poses are the same too."""
+    environment = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(Path(__file__).parents[2]), *site.getsitepackages()]),
+        "SOURCE_DATE_EPOCH": "1700000000",
+    }
+    command = [getattr(sys, "_base_executable", sys.executable), "-c", PRESET_SCRIPT, preset]
+    native_run = [*command, str(tmp_path / "native.h5")]
+    native = json.loads(subprocess.run(native_run, env=environment, capture_output=True, check=True, text=True).stdout)
+    emulated_run = ["qemu-x86_64", "-cpu", cpu, *command, str(tmp_path / "emulated.h5")]
+    emulated = subprocess.run(emulated_run, env=environment, capture_output=True, text=True)
+    assert emulated.returncode == 0, emulated.stderr[-2000:]
+    other = json.loads(emulated.stdout)
+    assert other["fingerprint"] == native["fingerprint"]
+    assert other["arrays"] == native["arrays"]
+    if preset.endswith("-v3"):
+        assert other["poses"] == native["poses"]
+    for name, matrix in native["poses"].items():
+        np.testing.assert_allclose(other["poses"][name], matrix, rtol=0.0, atol=1e-12)

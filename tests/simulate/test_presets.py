@@ -37,7 +37,7 @@ def test_the_presets_are_sized_like_the_papers_captures() -> None:
     assert PRESETS["balloon-v1"].frames == 3200 == PRESETS["balloon-v1"].paper_frames
     assert PRESETS["finger-v1"].frames == PRESETS["balloon-v1"].frames
     for preset in PRESETS.values():
-        assert preset.sessions == (4 if preset.generation == 1 else 7)
+        assert preset.sessions == {1: 4, 2: 7, 3: 11}[preset.generation]
         assert preset.split_method == "session"
         assert set(preset.test_sessions) < set(preset.session_ids)
         assert preset.name.startswith(preset.body)
