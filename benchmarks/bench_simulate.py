@@ -87,12 +87,13 @@ def timed_simulate(name: str, scale: float, output: Path, code: Path | None) -> 
     """``softprop-data simulate --preset NAME`` in a fresh process, start to exit, every option at its default;
     ``code``: run that source tree's package instead of this one's."""
     command = [sys.executable, "-m", "softprop_data.cli", "simulate", "--preset", name, "-o", str(output)]
-    command += ["--overwrite", "--json"] + (["--scale", str(scale)] if scale < 1.0 else [])
+    command += ["--overwrite", "--json"] + (["--scale", str(scale)] if scale < 1.0 else [])  # output: absolute
     environment = dict(os.environ, SOURCE_DATE_EPOCH="1700000000")
     if code is not None:
         environment["PYTHONPATH"] = str(code)
+    folder = code or Path(__file__).resolve().parents[1]  # ``-m`` puts the working folder first on sys.path
     start = time.perf_counter()
-    subprocess.run(command, check=True, stdout=subprocess.DEVNULL, env=environment)
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL, env=environment, cwd=folder)
     return time.perf_counter() - start
 
 
@@ -160,7 +161,7 @@ def bench_preset(name: str, folder: Path, scale: float, against: str | None, rou
 
 def bench_presets(names: list[str], keep: Path | None, scale: float, against: str | None, rounds: int) -> None:
     with tempfile.TemporaryDirectory() as scratch:
-        folder = keep or Path(scratch)
+        folder = (keep or Path(scratch)).resolve()
         folder.mkdir(parents=True, exist_ok=True)
         for name in names:
             print("RESULT " + json.dumps(bench_preset(name, folder, scale, against, rounds)), flush=True)

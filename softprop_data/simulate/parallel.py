@@ -119,7 +119,10 @@ def _render_sessions(config_json: str, sessions: list[int], truth: bool, folder:
     """A worker: render ``sessions`` of the configuration in turn, each into ``folder/sNNNN.spool``. A failure is
     written to the spool, for the parent to report in one line; Ctrl-C is the parent's to handle."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from softprop_data.simulate.render import set_raycast_threads
     from softprop_data.simulate.simulator import Simulation, SimulationConfig
+
+    set_raycast_threads(1)
 
     simulation = Simulation(SimulationConfig.from_dict(json.loads(config_json)))
     for index in sessions:

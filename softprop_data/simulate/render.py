@@ -38,6 +38,7 @@ __all__ = [
     "camera_rays",
     "render_external",
     "render_internal",
+    "set_raycast_threads",
     "tag_meshes",
 ]
 
@@ -95,9 +96,18 @@ def camera_rays(
     return np.broadcast_to(pose[:3, 3], unit.shape), unit @ pose[:3, :3].T, ray_z
 
 
+_RAYCAST_THREADS = [0]  # 0: Embree's own choice (every core)
+
+
+def set_raycast_threads(count: int) -> None:
+    """Threads for building and casting (0: every core). A worker process of its own among others takes 1: the
+    cores are shared out between processes already. The rays hit the same triangles whatever the count."""
+    _RAYCAST_THREADS[0] = count
+
+
 def _scene(meshes: list[TriangleMesh]) -> Any:
     o3d = open3d()
-    scene = o3d.t.geometry.RaycastingScene()
+    scene = o3d.t.geometry.RaycastingScene(nthreads=_RAYCAST_THREADS[0])
     for mesh in meshes:
         scene.add_triangles(
             o3d.core.Tensor(np.ascontiguousarray(mesh.vertices, dtype=np.float32)),
@@ -111,7 +121,7 @@ def _cast(scene: Any, origins: FloatArray, directions: FloatArray) -> dict[str, 
     rays = np.empty((len(origins), 6), dtype=np.float32)
     rays[:, :3], rays[:, 3:] = origins, directions
     rays = o3d.core.Tensor(rays)
-    result = scene.cast_rays(rays)
+    result = scene.cast_rays(rays, nthreads=_RAYCAST_THREADS[0])
     return {
         key: result[key].numpy()
         for key in ("t_hit", "geometry_ids", "primitive_ids", "primitive_uvs", "primitive_normals")
