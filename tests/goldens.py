@@ -12,6 +12,7 @@ fixed, and three digests of the file:
 Regenerate (only with the code a preset was published with; the goldens exist to catch changes)::
 
     .venv/bin/python tests/goldens.py tests/data/goldens-v2.json balloon-v2 toy-v2 finger-v2
+    .venv/bin/python tests/goldens.py tests/data/goldens-v3.json toy-v3 balloon-v3
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ from typing import Any
 import h5py
 import numpy as np
 
-GOLDEN_SCALE = 0.016  # 4 frames a session at full rendering size
+GOLDEN_SCALE = 0.016  # v2: 4 frames a session at full rendering size
+SCALES = {"v2": GOLDEN_SCALE, "v3": 0.005}  # v3: 5 frames a training session, 1 a val or test one
 GOLDEN_EPOCH = "1700000000"
 GOLDEN_VERSION = "0.0.0+golden"
 VOLATILE_ATTRIBUTES = {"/": {"writer", "writer_version", "created_utc"}}
@@ -69,6 +71,10 @@ def content_digest(path: Path) -> str:
     return digest.hexdigest()
 
 
+def golden_scale(preset: str) -> float:
+    return SCALES[preset.rsplit("-", 1)[1]]
+
+
 def simulate_golden(preset: str, destination: Path, workers: int = 1) -> dict[str, str]:
     """Simulate ``preset`` at the golden scale into ``destination`` (sessions rendered in ``workers`` processes);
     its three digests."""
@@ -81,7 +87,7 @@ def simulate_golden(preset: str, destination: Path, workers: int = 1) -> dict[st
     os.environ["SOURCE_DATE_EPOCH"] = GOLDEN_EPOCH
     softprop_data.__version__ = GOLDEN_VERSION
     try:
-        simulate(PRESETS[preset].config(GOLDEN_SCALE), destination, overwrite=True, workers=workers)
+        simulate(PRESETS[preset].config(golden_scale(preset)), destination, overwrite=True, workers=workers)
     finally:
         if saved[0] is None:
             del os.environ["SOURCE_DATE_EPOCH"]
@@ -112,7 +118,7 @@ def main(arguments: list[str]) -> None:
             print(preset, digests, flush=True)
     document = {
         "about": "tests/goldens.py: digests of scaled presets (scale, SOURCE_DATE_EPOCH and writer version there)",
-        "scale": GOLDEN_SCALE,
+        "scale": {preset: golden_scale(preset) for preset in sorted(goldens)},
         "presets": goldens,
     }
     output.write_text(json.dumps(document, indent=2, sort_keys=True) + "\n", encoding="utf-8")

@@ -166,6 +166,7 @@ class _Tail:
     def close(self) -> None:
         if self._handle is not None:
             self._handle.close()
+            self._handle = None
 
 
 class ParallelSessions:
@@ -210,6 +211,12 @@ class ParallelSessions:
         if self._folder is not None:
             self._folder.cleanup()
 
+    def spool_path(self, index: int) -> Path:
+        """Where session ``index``'s worker appends its frames (removed once the session is read)."""
+        if self._folder is None:
+            raise RuntimeError("ParallelSessions used outside its with block")
+        return Path(self._folder.name) / f"s{index:04d}.spool"
+
     @property
     def pids(self) -> list[int]:
         """The workers' process ids, in worker order."""
@@ -217,15 +224,15 @@ class ParallelSessions:
 
     def frames(self, index: int) -> Iterator[Frame]:
         """Session ``index``'s frames, as its worker renders them."""
-        if self._folder is None:
-            raise RuntimeError("ParallelSessions.frames outside its with block")
         from softprop_data.simulate.simulator import SimulationError
 
-        tail = _Tail(Path(self._folder.name) / f"s{index:04d}.spool", self._processes[index % self.workers])
+        tail = _Tail(self.spool_path(index), self._processes[index % self.workers])
         try:
             while True:
                 length = int.from_bytes(tail.read(_LENGTH), "little")
                 if length == _DONE:
+                    tail.close()
+                    tail.path.unlink()  # read: a full-size session's spool holds hundreds of MB
                     return
                 if length == _FAILED:
                     size = int.from_bytes(tail.read(_LENGTH), "little")

@@ -9,6 +9,7 @@ from goldens import load_goldens, simulate_golden
 
 GOLDENS = Path(__file__).parents[1] / "data"
 V2_GOLDENS = load_goldens(GOLDENS / "goldens-v2.json")
+V3_GOLDENS = load_goldens(GOLDENS / "goldens-v3.json")  # finger-v3 is not pinned yet: issue #26 item 4 may redraw it
 
 
 @pytest.mark.parametrize("preset", sorted(V2_GOLDENS))
@@ -26,3 +27,14 @@ def test_sessions_rendered_in_worker_processes_write_the_same_bytes_as_one_proce
     golden = V2_GOLDENS["toy-v2"]
     digests = simulate_golden("toy-v2", tmp_path / "toy.h5", workers=2)
     assert digests["content"] == golden["content"] and digests["file"] in golden["file"]
+
+
+@pytest.mark.parametrize("preset", sorted(V3_GOLDENS))
+def test_a_scaled_v3_preset_writes_the_content_and_bytes_pinned_when_it_was_published(
+    preset: str, tmp_path: Path
+) -> None:
+    golden = V3_GOLDENS[preset]
+    digests = simulate_golden(preset, tmp_path / f"{preset}.h5")
+    assert digests["fingerprint"] == golden["fingerprint"]
+    assert digests["content"] == golden["content"]
+    assert digests["file"] in golden["file"]

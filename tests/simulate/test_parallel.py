@@ -66,3 +66,11 @@ def test_a_worker_that_dies_is_one_simulation_error_naming_the_session_and_what_
         os.kill(sessions.pids[0], signal.SIGKILL)
         with pytest.raises(SimulationError, match=r"session 1: simulation worker \d+ stopped .*--workers 1"):
             list(sessions.frames(0))
+
+
+def test_each_session_arrives_in_order_and_its_spool_is_removed_once_read() -> None:
+    config = PRESETS["finger-v2"].config(0.01, depth_size=(48, 36), image_size=(16, 16))
+    with ParallelSessions(config, truth=True, workers=2) as sessions:
+        for index in range(2):
+            frames = list(sessions.frames(index))
+            assert len(frames) == 2 and not sessions.spool_path(index).exists()

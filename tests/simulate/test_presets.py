@@ -198,3 +198,29 @@ def test_each_published_v2_split_pins_its_fingerprint_holds_the_official_parts_a
     leakage = manifest.leakage
     assert leakage is not None and leakage.near_duplicate_fraction <= 0.10
     assert leakage.shape_near_duplicate_fraction is not None and leakage.shape_near_duplicate_fraction <= 0.10
+
+
+@pytest.mark.parametrize("name", ["toy-v3"])
+def test_each_published_v3_board_pins_the_fingerprint_shares_its_training_part_and_meets_the_leakage_goal(
+    name: str,
+) -> None:
+    preset = PRESETS[name]
+    fingerprint = (PUBLISHED / f"{name}.fingerprint").read_text().strip()
+    boards = {board: read_manifest(PUBLISHED / f"{name}-{board}.split.json") for board in preset.boards}
+    for board, manifest in boards.items():
+        other = next(sessions for named, sessions in preset.boards.items() if named != board)
+        sessions = {part.name: sorted({uid.split("/")[0] for uid in part.frame_uids}) for part in manifest.parts}
+        assert manifest.dataset_fingerprint == fingerprint and manifest.name == f"{name}-{board}"
+        assert sessions == {
+            "train": [f"s{index:02d}" for index in range(1, 7)],
+            "val": list(preset.val_sessions),
+            "test": list(preset.boards[board]),
+            "dropped": list(other),
+        }
+        assert sum(len(part.frame_uids) for part in manifest.parts) == preset.frames
+        leakage = manifest.leakage
+        assert leakage is not None and leakage.near_duplicate_fraction <= 0.10
+        assert leakage.shape_near_duplicate_fraction is not None and leakage.shape_near_duplicate_fraction <= 0.10
+    interp, compose = boards["interp"], boards["compose"]
+    assert interp.training_identity is not None and interp.training_identity == compose.training_identity
+    assert interp.part("train").frame_uids == compose.part("train").frame_uids
