@@ -106,13 +106,16 @@ def test_the_1_2_schema_accepts_the_board_manifests_and_every_older_published_ma
     jsonschema = pytest.importorskip("jsonschema")
     schema = json.loads((SCHEMAS / "split-1.2.json").read_text())
     jsonschema.Draft202012Validator.check_schema(schema)
-    older = sorted(PUBLISHED.glob("*.split.json"))
-    assert older
-    for path in [*boards.splits.values(), *older]:
+    published = sorted(PUBLISHED.glob("*.split.json"))
+    assert published
+    for path in [*boards.splits.values(), *published]:
         jsonschema.validate(json.loads(path.read_text()), schema)
-    for path in older:  # 1.0 and 1.1 manifests read as they always did, with no recorded identity
+    for path in published:  # v3 boards record their identity; 1.0 and 1.1 manifests read as they always did
         manifest = read_manifest(path)
-        assert manifest.version in ("1.0.0", "1.1.0") and manifest.training_identity is None
+        if path.name.endswith(("-interp.split.json", "-compose.split.json")):
+            assert manifest.version == "1.2.0" and manifest.training_identity is not None
+        else:
+            assert manifest.version in ("1.0.0", "1.1.0") and manifest.training_identity is None
 
 
 def _moved(manifest: SplitManifest, source: str, target: str) -> SplitManifest:
