@@ -24,8 +24,8 @@ def test_a_scaled_v2_preset_writes_the_content_and_bytes_pinned_before_the_faste
 
 
 def test_sessions_rendered_in_worker_processes_write_the_same_bytes_as_one_process(tmp_path: Path) -> None:
-    golden = V2_GOLDENS["toy-v2"]
-    digests = simulate_golden("toy-v2", tmp_path / "toy.h5", workers=2)
+    golden = V2_GOLDENS["finger-v2"]  # the quickest preset to render: the workers are what is tested
+    digests = simulate_golden("finger-v2", tmp_path / "finger.h5", workers=2)
     assert digests["content"] == golden["content"] and digests["file"] in golden["file"]
 
 
