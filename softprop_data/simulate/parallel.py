@@ -1,7 +1,7 @@
 """Sessions rendered in worker processes, frames written by the parent in session order: the same bytes.
 
 Each session draws from its own random streams (programme, rendering noise), so a session rendered in
-another process is the frame-for-frame the one rendered in this process. Workers are spawned (no
+another process is, frame for frame, the one rendered in this process. Workers are spawned (no
 inherited threads or open files), each with one OpenMP thread: the ray casts and k-d tree queries
 otherwise spin a second thread on the same two cores. A worker renders its sessions in turn and appends
 each frame to a spool file of its own, one record at a time, which the parent reads as it grows and hands

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 from goldens import load_goldens, simulate_golden
@@ -12,29 +13,27 @@ V2_GOLDENS = load_goldens(GOLDENS / "goldens-v2.json")
 V3_GOLDENS = load_goldens(GOLDENS / "goldens-v3.json")  # finger-v3 is not pinned yet: issue #26 item 4 may redraw it
 
 
+def assert_matches(digests: dict[str, str], golden: dict[str, Any]) -> None:
+    """The fingerprint, every array and attribute (truth, pixel classes, clouds, images), and the file's bytes."""
+    assert digests["fingerprint"] == golden["fingerprint"]
+    assert digests["content"] == golden["content"]
+    assert digests["file"] in golden["file"]
+
+
 @pytest.mark.parametrize("preset", sorted(V2_GOLDENS))
 def test_a_scaled_v2_preset_writes_the_content_and_bytes_pinned_before_the_faster_renderer(
     preset: str, tmp_path: Path
 ) -> None:
-    golden = V2_GOLDENS[preset]
-    digests = simulate_golden(preset, tmp_path / f"{preset}.h5")
-    assert digests["fingerprint"] == golden["fingerprint"]
-    assert digests["content"] == golden["content"]  # truth, pixel classes, depth and colour included
-    assert digests["file"] in golden["file"]
+    assert_matches(simulate_golden(preset, tmp_path / f"{preset}.h5"), V2_GOLDENS[preset])
 
 
 def test_sessions_rendered_in_worker_processes_write_the_same_bytes_as_one_process(tmp_path: Path) -> None:
-    golden = V2_GOLDENS["finger-v2"]  # the quickest preset to render: the workers are what is tested
-    digests = simulate_golden("finger-v2", tmp_path / "finger.h5", workers=2)
-    assert digests["content"] == golden["content"] and digests["file"] in golden["file"]
+    # finger-v2: the quickest preset to render; the workers are what is tested
+    assert_matches(simulate_golden("finger-v2", tmp_path / "finger.h5", workers=2), V2_GOLDENS["finger-v2"])
 
 
 @pytest.mark.parametrize("preset", sorted(V3_GOLDENS))
 def test_a_scaled_v3_preset_writes_the_content_and_bytes_pinned_when_it_was_published(
     preset: str, tmp_path: Path
 ) -> None:
-    golden = V3_GOLDENS[preset]
-    digests = simulate_golden(preset, tmp_path / f"{preset}.h5")
-    assert digests["fingerprint"] == golden["fingerprint"]
-    assert digests["content"] == golden["content"]
-    assert digests["file"] in golden["file"]
+    assert_matches(simulate_golden(preset, tmp_path / f"{preset}.h5"), V3_GOLDENS[preset])
