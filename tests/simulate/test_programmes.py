@@ -41,15 +41,16 @@ V1_FILE_SHA256 = {
 V1_CONFIG_SHA256 = {"balloon-v1": "940fac1d082d0418", "toy-v1": "4f5ca1170439af1a"}
 
 
+@pytest.mark.parametrize("workers", [1, 2], ids=["one process", "worker processes"])
 @pytest.mark.parametrize(("name", "truth"), sorted(V1_FILE_SHA256))
 def test_a_v1_preset_writes_the_same_bytes_as_before_generation_two(
-    name: str, truth: bool, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    name: str, truth: bool, workers: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
     config = PRESETS[name].config(0.003, depth_size=(64, 48))
     assert "generation" not in config.to_dict() and "roles" not in config.to_dict()
     assert config.sha256().startswith(V1_CONFIG_SHA256[name])
-    simulate(config, tmp_path / "v1.h5", truth=truth)
+    simulate(config, tmp_path / "v1.h5", truth=truth, workers=workers)  # workers cast rays on one thread each
     assert hashlib.sha256((tmp_path / "v1.h5").read_bytes()).hexdigest() in V1_FILE_SHA256[(name, truth)]
 
 
