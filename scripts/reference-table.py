@@ -5,7 +5,8 @@ against knn, beside the floor (the oracle at 10,000 points).
     .venv/bin/python scripts/reference-table.py WORK PRESET:METHOD ...
 
 reads WORK/<preset>.<method>.scores/per_frame.csv (from `softprop-data score`) and WORK/<preset>.h5 with the published
-split leaderboard/presets/<preset>.split.json; prints markdown.
+split leaderboard/presets/<preset>.split.json; prints markdown. A v3 board's name is <preset>-<board> (toy-v3-interp):
+its data is WORK/<preset>.h5.
 """
 
 from __future__ import annotations
@@ -33,13 +34,19 @@ def frames(work: Path, preset: str, method: str) -> pd.DataFrame:
     return scores.groupby("frame_uid").mean(numeric_only=True)
 
 
+def dataset_name(board: str) -> str:
+    """The preset whose file a board scores: toy-v3 for toy-v3-interp and toy-v3-compose, the name itself before v3."""
+    body, _, kind = board.rpartition("-")
+    return body if kind in ("interp", "compose") else board
+
+
 def floor_row(work: Path, preset: str) -> dict[str, float]:
     cached = work / f"{preset}.floor.json"
     if not cached.exists():
         from softprop_data.scoring.floor import score_floor
 
         split = Path("leaderboard/presets") / f"{preset}.split.json"
-        metrics = score_floor(work / f"{preset}.h5", split, points=10_000).to_dict()["metrics"]
+        metrics = score_floor(work / f"{dataset_name(preset)}.h5", split, points=10_000).to_dict()["metrics"]
         cached.write_text(json.dumps({key: metrics[key] for key in ("hausdorff_mm", "visible_hausdorff_mm")}))
     stored = json.loads(cached.read_text())
     return {key: float(stored[key]["mean"]) for key in ("hausdorff_mm", "visible_hausdorff_mm")}

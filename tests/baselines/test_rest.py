@@ -23,13 +23,14 @@ POINTS = 10_000
 
 @pytest.fixture(scope="module")
 def toy(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """toy-v2 at scale 0.02 (five frames a session, held and turned by hand), its official split, rest, scored."""
+    """toy-v3 at scale 0.005 (five frames a training session, one a test session, held and turned by hand), its
+    interp board, rest, scored."""
     root = tmp_path_factory.mktemp("rest")
     paths = {name: root / name for name in ("toy.h5", "split.json", "rest.h5", "scores")}
     data, split, rest = (str(paths[name]) for name in ("toy.h5", "split.json", "rest.h5"))
     commands = [
-        ["simulate", "--preset", "toy-v2", "--scale", "0.02", "-o", data],
-        ["split", data, "--preset", "toy-v2", "-o", split],
+        ["simulate", "--preset", "toy-v3", "--scale", "0.005", "-o", data],
+        ["split", data, "--preset", "toy-v3", "--board", "interp", "-o", split],
         ["baseline", "rest", data, "--split", split, "-o", rest],
         ["score", data, "--split", split, "--submission", rest, "-o", str(paths["scores"])],
     ]
@@ -140,8 +141,8 @@ def test_a_frame_without_a_valid_pose_is_refused_before_anything_is_written(
     broken = tmp_path / "no-pose.h5"
     shutil.copyfile(toy["toy.h5"], broken)
     with h5py.File(broken, "r+") as file:
-        file["sessions/s06/pose/valid"][0] = False
+        file["sessions/s08/pose/valid"][0] = False  # a test frame of the interp board
     output = tmp_path / "rest.h5"
-    with pytest.raises(BaselineError, match=r"no-pose\.h5: 1 frame\(s\) .*/sessions/s06/pose/valid.*split without"):
+    with pytest.raises(BaselineError, match=r"no-pose\.h5: 1 frame\(s\) .*/sessions/s08/pose/valid.*split without"):
         run_baseline("rest", broken, toy["split.json"], output)
     assert not output.exists()
