@@ -22,7 +22,7 @@ from softprop_data.splits.shape import _consecutive, nearest_l2, truth_vectors
 MULTIPLES = (1, 2, 4)
 
 
-def margins(data: Path, split: Path) -> tuple[str, float, list[float]]:
+def margins(data: Path, split: Path) -> tuple[str, float, list[float], float]:
     manifest = read_manifest(split)
     with open_dataset(data) as dataset:
         frames = read_frames(dataset)
@@ -36,17 +36,18 @@ def margins(data: Path, split: Path) -> tuple[str, float, list[float]]:
     pairs = _consecutive(frames, present)
     threshold = float(np.median(np.linalg.norm(vectors[pairs + 1] - vectors[pairs], axis=1)))
     nearest = nearest_l2(vectors[test & present], vectors[train & present])
-    return manifest.name, threshold, [float(np.mean(nearest < k * threshold)) for k in MULTIPLES]
+    fractions = [float(np.mean(nearest < k * threshold)) for k in MULTIPLES]
+    return manifest.name, threshold, fractions, float(np.median(nearest)) / threshold
 
 
 def main(argv: list[str]) -> int:
     data, splits = Path(argv[0]), [Path(name) for name in argv[1:]]
-    print("| board | shape threshold | within 1x (leakage) | within 2x | within 4x |")
-    print("|---|---|---|---|---|")
+    print("| board | shape threshold | within 1x (leakage) | within 2x | within 4x | median nearest |")
+    print("|---|---|---|---|---|---|")
     for split in splits:
-        name, threshold, fractions = margins(data, split)
+        name, threshold, fractions, median = margins(data, split)
         cells = " | ".join(f"{100 * fraction:.1f}%" for fraction in fractions)
-        print(f"| `{name}` | {threshold:.3g} mm | {cells} |")
+        print(f"| `{name}` | {threshold:.3g} mm | {cells} | {median:.0f}x |")
     return 0
 
 

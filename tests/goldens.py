@@ -12,7 +12,7 @@ fixed, and three digests of the file:
 Regenerate (only with the code a preset was published with; the goldens exist to catch changes)::
 
     .venv/bin/python tests/goldens.py tests/data/goldens-v2.json balloon-v2 toy-v2 finger-v2
-    .venv/bin/python tests/goldens.py tests/data/goldens-v3.json toy-v3 balloon-v3
+    .venv/bin/python tests/goldens.py tests/data/goldens-v3.json toy-v3 balloon-v3 finger-v3
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ import numpy as np
 
 from softprop_data.errors import SoftPropError
 from softprop_data.simulate.bodies import BODIES
-from softprop_data.simulate.programmes import ROLES, Role
+from softprop_data.simulate.programmes import PROGRAMME_RULES, ROLES, ProgrammeRules, Role
 from softprop_data.simulate.render import KinectNoise
 
 __all__ = [
@@ -78,6 +78,8 @@ class SimulationConfig:
     fixed_cameras: bool = False  # generation 2: internal cameras stay at their rest pose (an ablation)
     session_frames: tuple[int, ...] = ()  # generation 2: frames of each session (summing to frames); empty: equal
     portable_poses: bool = False  # generation 2 (v3): T_world_body rounded to POSE_DECIMALS, the same on every CPU
+    programme_rules: ProgrammeRules = 2  # generation 2: 3 is finger-v3's family (programmes.draw_programme)
+    interp_draw: int = 0  # generation 2: > 0 draws the interp sessions (templates, programmes) from other seeds
 
     def check(self) -> None:
         """Raise ``SimulationError`` naming the bad option."""
@@ -102,10 +104,18 @@ class SimulationConfig:
             raise SimulationError(f"views must be 1 or 2, not {self.views}")
         if self.generation not in (1, 2):
             raise SimulationError(f"generation must be 1 or 2, not {self.generation}")
-        if self.generation == 1 and (self.roles or self.fixed_cameras or self.portable_poses):
+        v2_options = (
+            self.roles or self.fixed_cameras or self.portable_poses or self.programme_rules != 2 or self.interp_draw
+        )
+        if self.generation == 1 and v2_options:
             raise SimulationError(
-                "roles, fixed_cameras and portable_poses are generation-2 options; set generation=2 (a v2 preset)"
+                "roles, fixed_cameras, portable_poses, programme_rules and interp_draw are generation-2 options; "
+                "set generation=2 (a v2 preset)"
             )
+        if self.programme_rules not in PROGRAMME_RULES:
+            raise SimulationError(f"programme_rules must be 2 or 3, not {self.programme_rules}")
+        if self.interp_draw < 0:
+            raise SimulationError(f"interp_draw must be 0 (the first draw) or more, not {self.interp_draw}")
         if self.roles and (len(self.roles) != self.sessions or not set(self.roles) <= set(ROLES)):
             raise SimulationError(
                 f"roles {self.roles} must give one of {', '.join(ROLES)} for each of the {self.sessions} sessions"
@@ -156,7 +166,15 @@ class SimulationConfig:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode("utf-8")).hexdigest()
 
 
-_GENERATION_2_FIELDS = ("generation", "roles", "fixed_cameras", "session_frames", "portable_poses")
+_GENERATION_2_FIELDS = (
+    "generation",
+    "roles",
+    "fixed_cameras",
+    "session_frames",
+    "portable_poses",
+    "programme_rules",
+    "interp_draw",
+)
 _DEFAULTS = {
     item.name: item.default for item in dataclasses.fields(SimulationConfig) if item.name in _GENERATION_2_FIELDS
 }

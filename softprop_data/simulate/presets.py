@@ -74,6 +74,7 @@ class Preset:
     interp_sessions: tuple[str, ...] = ()  # v3: test sessions that repeat a training session's structure
     compose_sessions: tuple[str, ...] = ()  # v3: test sessions of held-out combinations
     session_frames: tuple[int, ...] = ()  # v3: frames of each session at full size (v1, v2: frames_per_session)
+    interp_draw: int = 0  # v3: > 0 where the first draw of the interp sessions leaked (SimulationConfig.interp_draw)
 
     @property
     def frames(self) -> int:
@@ -132,6 +133,10 @@ class Preset:
             config = dataclasses.replace(config, generation=2, roles=self.roles)
         if self.generation >= 3:  # v3 stores poses that are the same on every CPU
             config = dataclasses.replace(config, session_frames=self.session_frames_at(scale), portable_poses=True)
+        if self.generation >= 3 and self.body == "finger":  # the toy and balloon draw alike under both rules
+            config = dataclasses.replace(config, programme_rules=3)
+        if self.interp_draw:
+            config = dataclasses.replace(config, interp_draw=self.interp_draw)
         return dataclasses.replace(config, **overrides) if overrides else config
 
     def to_dict(self) -> dict[str, Any]:
@@ -140,6 +145,8 @@ class Preset:
             del values[name]
         if self.generation == 1:
             del values["generation"], values["val_sessions"]
+        if not self.interp_draw:
+            del values["interp_draw"]
         return values
 
 
@@ -177,7 +184,7 @@ def _v2(name: str, body: BodyName, *, frames_per_session: int, seed: int, occlud
     return dataclasses.replace(v1, sessions=7, test_sessions=("s06", "s07"), generation=2, val_sessions=("s05",))
 
 
-def _v3(name: str, body: BodyName, *, train_frames: int, seed: int, occluders: str) -> Preset:
+def _v3(name: str, body: BodyName, *, train_frames: int, seed: int, occluders: str, interp_draw: int = 0) -> Preset:
     """A v3 preset: v2's body, Kinect and curation over eleven sessions: s01-s06 train, s07 val, s08-s09 interp
     and s10-s11 compose (the test parts of its two boards)."""
     v2 = _v2(name, body, frames_per_session=train_frames, seed=seed, occluders=occluders)
@@ -190,6 +197,7 @@ def _v3(name: str, body: BodyName, *, train_frames: int, seed: int, occluders: s
         interp_sessions=("s08", "s09"),
         compose_sessions=("s10", "s11"),
         session_frames=(train_frames,) * 6 + (V3_EVAL_FRAMES,) * 5,
+        interp_draw=interp_draw,
     )
 
 
@@ -209,7 +217,9 @@ PRESETS: dict[str, Preset] = {
         _v2("finger-v2", "finger", frames_per_session=FINGER_V2_FRAMES, seed=23, occluders=_PROBE),
         _v3("toy-v3", "toy", train_frames=TOY_V3_TRAIN_FRAMES, seed=32, occluders=_FREE),
         _v3("balloon-v3", "balloon", train_frames=BALLOON_V3_TRAIN_FRAMES, seed=31, occluders=_CONTACTS),
-        _v3("finger-v3", "finger", train_frames=FINGER_V3_TRAIN_FRAMES, seed=33, occluders=_PROBE),
+        # the first draws of finger-v3's interp part leaked (21% to 32% of its frames near-duplicate in image
+        # space); draw 10 repeats two strongly bent training sessions and holds the goal (docs/presets.md)
+        _v3("finger-v3", "finger", train_frames=FINGER_V3_TRAIN_FRAMES, seed=33, occluders=_PROBE, interp_draw=10),
     )
 }
 

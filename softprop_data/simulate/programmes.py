@@ -22,9 +22,21 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["HELD_OUT_ROLES", "ROLES", "TEST_ROLES", "Programme", "Role", "SmoothProcess", "draw_programme"]
+__all__ = [
+    "HELD_OUT_ROLES",
+    "PROGRAMME_RULES",
+    "ROLES",
+    "TEST_ROLES",
+    "Programme",
+    "ProgrammeRules",
+    "Role",
+    "SmoothProcess",
+    "draw_programme",
+]
 
 Role = Literal["train", "val", "test", "interp", "compose"]
+ProgrammeRules = Literal[2, 3]
+PROGRAMME_RULES: tuple[ProgrammeRules, ...] = (2, 3)
 ROLES: tuple[Role, ...] = ("train", "val", "test", "interp", "compose")
 HELD_OUT_ROLES: tuple[Role, ...] = ("test", "compose")
 """Roles drawn by the held-out-combination rules: v2's test sessions and v3's compose sessions."""
@@ -106,34 +118,46 @@ class Programme:
 class _Drawer:
     """Builds one programme's channels, each from its own seeded stream."""
 
-    def __init__(self, seed: int, session: int, duration_s: float, time_scale_s: float) -> None:
+    def __init__(self, seed: int, session: int, duration_s: float, time_scale_s: float, draw: int = 0) -> None:
         self.seed, self.session, self.duration_s, self.time_scale_s = seed, session, duration_s, time_scale_s
+        self.draw = draw
         self.channels: dict[str, Channel] = {}
 
     def add(self, name: str, amplitude: Any, offset: Any = 0.0, *, slowness: float = 1.0) -> None:
         amplitude = np.atleast_1d(np.asarray(amplitude, dtype=np.float64))
         offset = np.broadcast_to(np.asarray(offset, dtype=np.float64), amplitude.shape).copy()
-        stream = [self.seed, 8, self.session, len(self.channels)]
+        stream = [self.seed, 8, self.session, len(self.channels), *_redrawn(self.draw)]
         process = SmoothProcess(stream, len(amplitude), self.duration_s, self.time_scale_s * slowness)
         self.channels[name] = Channel(process, amplitude, offset)
 
 
 def draw_programme(
-    body: str, seed: int, session: int, role: Role, duration_s: float, template: Programme | None = None
+    body: str,
+    seed: int,
+    session: int,
+    role: Role,
+    duration_s: float,
+    template: Programme | None = None,
+    *,
+    rules: ProgrammeRules = 2,
+    draw: int = 0,
 ) -> Programme:
     """Session ``session``'s programme for ``body``, drawn for its ``role`` (deterministic in the arguments).
 
     An ``interp`` session needs its ``template``, a training session's programme: it takes that session's
-    structure (``params``: moving groups, contact kinds and quadrants, contact zone and bend regime) and draws
-    everything else from its own seeds.
+    structure (``params``: moving groups, contact kinds and quadrants, contact zone, bend regime and lateral side)
+    and draws everything else from its own seeds. ``rules`` 3 is finger-v3's family (the lateral bend's side tied
+    to the bend regime); the toy and the balloon draw the same under 2 and 3. ``draw`` > 0 draws the session
+    again from other seeds (a preset's ``interp_draw``, where the first draw's interp part leaked).
     """
     if (role == "interp") != (template is not None):
         raise ValueError("an interp session, and only one, repeats a training session: give its template")
-    rng = np.random.default_rng([seed, 9, session])
+    rng = np.random.default_rng([seed, 9, session, *_redrawn(draw)])
     time_scale = float(rng.uniform(1.0, 2.5))
-    drawer = _Drawer(seed, session, max(duration_s, 1.0), time_scale)
+    drawer = _Drawer(seed, session, max(duration_s, 1.0), time_scale, draw)
     structure = None if template is None else template.params
-    params = {"balloon": _balloon, "toy": _toy, "finger": _finger}[body](rng, role, session, drawer, structure)
+    finger = _finger_v3 if rules == 3 else _finger
+    params = {"balloon": _balloon, "toy": _toy, "finger": finger}[body](rng, role, session, drawer, structure)
     return Programme(body, role, time_scale, params, drawer.channels)
 
 
@@ -230,6 +254,48 @@ def _finger(
         "contact_along_range": list(along),
         "contact_side_rad": round(float(rng.uniform(-1.2, 1.2)), 4),
     }
+
+
+FINGER_V3_LATERAL_SIDE = {"mild": -1, "strong": 1}
+"""finger-v3: training bends a little-bent finger to its left (-y, lateral < 0) and a strongly bent one to its
+right; a compose session swaps them, so its nearest training frame matches its bend or its side, not both."""
+
+
+def _finger_v3(
+    rng: np.random.Generator, role: Role, session: int, drawer: _Drawer, structure: dict[str, Any] | None
+) -> dict[str, Any]:
+    """finger-v3: v2's contact zones and bend regimes, with the lateral bend's side tied to the regime in training
+    and val (``FINGER_V3_LATERAL_SIDE``); a compose session takes the other side: even sessions press the distal
+    half of a strongly bent finger bent left (v2's held-out contact), odd ones a little-bent finger bent right."""
+    family = [("proximal", "strong"), ("distal", "mild"), ("proximal", "mild")]
+    drawn = family[int(rng.integers(0, 3))]
+    zone, regime = family[session % 3] if role == "train" else drawn
+    side = FINGER_V3_LATERAL_SIDE[regime]
+    if role in HELD_OUT_ROLES:
+        zone, regime = ("distal", "strong") if session % 2 == 0 else (drawn[0], "mild")
+        side = -FINGER_V3_LATERAL_SIDE[regime]
+    if structure is not None:
+        zone, regime, side = str(structure["contact_zone"]), str(structure["bend_regime"]), structure["lateral_side"]
+    low, high = (0.45, 1.0) if regime == "strong" else (0.0, 0.55)
+    drawer.add("pressure", [high - low], [high + low - 1.0])  # (value + 1) / 2 spans [low, high]
+    drawer.add("twist", [float(rng.uniform(0.5, 1.0))], slowness=1.5)
+    reach = float(rng.uniform(0.6, 1.0))
+    drawer.add("lateral", [reach / 2.0], [side * reach / 2.0], slowness=1.5)  # between 0 and side * reach
+    along = (0.2, 0.55) if zone == "proximal" else (0.55, 0.95)
+    drawer.add("contact", [1.0, 1.0, 1.0], [float(rng.uniform(0.0, 0.5)), 0.0, 0.0])  # press, along, around
+    return {
+        "contact_zone": zone,
+        "bend_regime": regime,
+        "lateral_side": int(side),
+        "pressure_range": [low, high],
+        "contact_along_range": list(along),
+        "contact_side_rad": round(float(rng.uniform(-1.2, 1.2)), 4),
+    }
+
+
+def _redrawn(draw: int) -> list[int]:
+    """The extra seed words of a redraw: none for the first draw, so that it keeps its published streams."""
+    return [] if draw == 0 else [draw]
 
 
 def _unit(rng: np.random.Generator, up_bias: float = 0.0) -> FloatArray:

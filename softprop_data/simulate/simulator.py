@@ -146,11 +146,16 @@ class Simulation:
         duration = [count / config.rate_hz for count in self.frame_counts]
 
         def drawn(index: int, template: Programme | None = None) -> Programme:
-            return draw_programme(config.body, config.seed, index, roles[index], duration[index], template)
+            draw = config.interp_draw if template is not None else 0
+            rules = config.programme_rules
+            return draw_programme(
+                config.body, config.seed, index, roles[index], duration[index], template, rules=rules, draw=draw
+            )
 
         programmes = {index: drawn(index) for index, role in enumerate(roles) if role != "interp"}
         training = [index for index, role in enumerate(roles) if role == "train"]
-        order = np.random.default_rng([config.seed, 10]).permutation(training).tolist()
+        redraw = [config.interp_draw] if config.interp_draw else []  # the first draw keeps its published stream
+        order = np.random.default_rng([config.seed, 10, *redraw]).permutation(training).tolist()
         interp = [index for index, role in enumerate(roles) if role == "interp"]
         for position, index in enumerate(interp):
             template = order[position % len(order)]

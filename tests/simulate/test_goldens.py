@@ -10,7 +10,7 @@ from goldens import load_goldens, simulate_golden
 
 GOLDENS = Path(__file__).parents[1] / "data"
 V2_GOLDENS = load_goldens(GOLDENS / "goldens-v2.json")
-V3_GOLDENS = load_goldens(GOLDENS / "goldens-v3.json")  # finger-v3 is not pinned yet: issue #26 item 4 may redraw it
+V3_GOLDENS = load_goldens(GOLDENS / "goldens-v3.json")
 
 
 def assert_matches(digests: dict[str, str], golden: dict[str, Any]) -> None:

@@ -200,7 +200,7 @@ def test_each_published_v2_split_pins_its_fingerprint_holds_the_official_parts_a
     assert leakage.shape_near_duplicate_fraction is not None and leakage.shape_near_duplicate_fraction <= 0.10
 
 
-@pytest.mark.parametrize("name", ["toy-v3", "balloon-v3"])
+@pytest.mark.parametrize("name", ["toy-v3", "balloon-v3", "finger-v3"])
 def test_each_published_v3_board_pins_the_fingerprint_shares_its_training_part_and_meets_the_leakage_goal(
     name: str,
 ) -> None:
