@@ -20,6 +20,7 @@ FLOORS: dict[str, int] = {
     "errors": 1,
     "_atomic": 1,
     "_open3d": 1,
+    "_numba": 1,
     "textio": 1,
     "scheduler": 1,
     "metrics": 2,

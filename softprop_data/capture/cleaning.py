@@ -38,7 +38,7 @@ with its registered colour image (RGB-D), from the chroma key and the depth (``p
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import cv2
 import numpy as np
@@ -48,6 +48,9 @@ from pykdtree.kdtree import KDTree
 from softprop_data.capture.depth import check_depth_size, depth_to_points
 from softprop_data.errors import ConversionError
 from softprop_data.records.dataset import PixelClass
+
+if TYPE_CHECKING:
+    from softprop_data.capture.knn_kernel import NeighbourGrid
 
 __all__ = [
     "ChromaKey",
@@ -161,6 +164,17 @@ def jump_edge_mask(camera_z: FloatArray, jump_mm: float, relative: float = 0.0) 
     return np.asarray(returns & (z - nearest > np.maximum(jump_mm, relative * z)))
 
 
+def _neighbour_grid(points: FloatArray, k1: int) -> NeighbourGrid | None:
+    """The compiled grid search (the k-d tree's distances, bit for bit, in a fraction of its time), or None where
+    the k-d tree must do it: non-finite points, or a crowded cloud whose grid would be quadratic."""
+    if not np.isfinite(points).all():
+        return None
+    from softprop_data.capture.knn_kernel import NeighbourGrid  # numba: imported on first use
+
+    grid = NeighbourGrid(np.asarray(points, dtype=np.float64), k1)
+    return None if grid.crowded else grid
+
+
 def outlier_mask(points: FloatArray, neighbours: int = 20, std_ratio: float = 2.0) -> BoolArray:
     """(N,) True on statistical outliers: mean distance to the k nearest others above mean + std_ratio * std.
 
@@ -172,12 +186,18 @@ def outlier_mask(points: FloatArray, neighbours: int = 20, std_ratio: float = 2.
     k = min(neighbours, len(points) - 1)
     if k < 1 or len(points) < 3:
         return np.zeros(len(points), dtype=bool)
-    tree = KDTree(points)
     rows = max(1, _QUERY_ENTRIES // (k + 1))
     mean = np.empty(len(points), dtype=np.float64)
-    for start in range(0, len(points), rows):  # in blocks: bounded memory, and Ctrl-C is seen between them
-        distances, _ = tree.query(points[start : start + rows], k=k + 1)
-        mean[start : start + rows] = np.asarray(distances, dtype=np.float64)[:, 1:].mean(axis=1)
+    grid = _neighbour_grid(points, k + 1)
+    if grid is not None:
+        for start in range(0, len(points), rows):  # in blocks: bounded memory, and Ctrl-C is seen between them
+            distances = np.sqrt(grid.query(start, min(start + rows, len(points))))
+            mean[start : start + rows] = distances[:, 1:].mean(axis=1)
+    else:
+        tree = KDTree(points)
+        for start in range(0, len(points), rows):
+            distances, _ = tree.query(points[start : start + rows], k=k + 1)
+            mean[start : start + rows] = np.asarray(distances, dtype=np.float64)[:, 1:].mean(axis=1)
     threshold = mean.mean() + std_ratio * mean.std(ddof=1)
     return np.asarray(mean > threshold)
 

@@ -2,9 +2,9 @@
 
 Also the CPU-independent part of v2 rendering: Embree (through open3d) only says *which* triangle a
 ray hits; the distance, the barycentric coordinates and the normal are recomputed here in float64
-with plain element-wise operations (Moller-Trumbore), whose results are IEEE-rounded the same way
-on every CPU. Embree's own ``t_hit``/``primitive_uvs`` differ by a few ulp between CPUs (it picks
-SIMD kernels at run time), which flipped pixels of v1 renders from one machine to the next.
+with plain element-wise operations (Moller-Trumbore, compiled: ``kinect_kernels``), whose results are
+IEEE-rounded the same way on every CPU. Embree's own ``t_hit``/``primitive_uvs`` differ by a few ulp
+between CPUs (it picks SIMD kernels at run time), which flipped pixels of v1 renders from one machine to the next.
 
 Nothing here draws in a data-dependent way: every random array has the image's size, so the
 streams stay aligned whatever the scene holds. See docs/simulator.md ("The v2 Kinect").
@@ -109,11 +109,6 @@ def vertex_normals(mesh: TriangleMesh) -> FloatArray:
     return np.asarray(total / np.where(length > 0.0, length, 1.0)[:, None])
 
 
-SMALL_MESH_FACES = 64
-"""Meshes with at most this many faces (the curtain, the tag plates) are intersected face by face, with each
-face's corners as scalars: the same operations in the same order as the per-ray gathers, without the gathers."""
-
-
 def exact_hits(
     meshes: list[TriangleMesh],
     hits: dict[str, npt.NDArray[Any]],
@@ -133,39 +128,30 @@ def exact_hits(
     whose triangle turns out parallel to it (never, in practice) is reported as a miss. ``normals(i)``
     gives mesh i's vertex normals where the caller keeps them (default: computed here).
 
-    Every quantity is the same element-wise float64 expression whichever way its operands are laid out
-    (gathered per ray, or one face's corners as scalars; rays with one origin take it as a scalar), so the
-    bits do not depend on the layout.
+    The arithmetic is one compiled loop over the rays (:mod:`softprop_data.simulate.kinect_kernels`): the same
+    element-wise float64 operations, in the same order, as the numpy code before it, so the same bits.
     """
+    from softprop_data.simulate.kinect_kernels import moller_trumbore  # numba: imported on first use
+
     geometry = hits["geometry_ids"]
     primitive = hits["primitive_ids"].astype(np.int64)
     count = len(geometry)
     out = _HitArrays(np.zeros(count), np.zeros((count, 2)), np.zeros((count, 3)))
     geometry_out = geometry.copy()
     origins = np.asarray(origins, dtype=np.float64)
-    rays_d = _components(np.asarray(directions, dtype=np.float64))
     one_origin = origins.ndim == 2 and len(origins) > 0 and origins.strides[0] == 0  # camera rays: broadcast
-    rays_o: Vector = tuple(origins[0]) if one_origin else _components(origins)
+    rays_o = np.ascontiguousarray(origins[:1] if one_origin else origins, dtype=np.float64)
+    rays_d = np.ascontiguousarray(directions, dtype=np.float64)
     for index, mesh in enumerate(meshes):
         rays = np.flatnonzero(geometry == index)
         if len(rays) == 0:
             continue
         smooth = None
         if surface:
-            smooth = _components(vertex_normals(mesh) if normals is None else normals(index))
-        columns = _components(np.asarray(mesh.vertices, dtype=np.float64))
-        if len(mesh.faces) <= SMALL_MESH_FACES:
-            faces = primitive[rays]
-            present = np.flatnonzero(np.bincount(faces, minlength=len(mesh.faces)))
-            groups = [(rays[faces == face], mesh.faces[face]) for face in present]
-        else:
-            groups = [(rays, mesh.faces[primitive[rays]])]
-        for selected, corners in groups:
-            d = _gather(rays_d, selected)
-            o = rays_o if one_origin else _gather(rays_o, selected)
-            parallel = _intersect(out, selected, corners, columns, d, o, smooth)
-            geometry_out[selected[parallel]] = _MISS
-            out.t[selected[parallel]] = 0.0
+            smooth = vertex_normals(mesh) if normals is None else normals(index)
+        corners = mesh.faces[primitive[rays]]
+        parallel = moller_trumbore(rays, corners, mesh.vertices, smooth, rays_d, rays_o, out)
+        geometry_out[rays[parallel]] = _MISS
     return {
         "t_hit": out.t,
         "geometry_ids": geometry_out,
@@ -179,53 +165,6 @@ class _HitArrays(NamedTuple):
     t: FloatArray
     uv: FloatArray
     normal: FloatArray
-
-
-def _corner(columns: Vector, corners: npt.NDArray[Any], k: int) -> Vector:
-    """Corner ``k`` of each hit triangle: gathered per ray ((n, 3) ``corners``) or one face's, as scalars."""
-    if corners.ndim == 1:
-        vertex = int(corners[k])
-        return columns[0][vertex], columns[1][vertex], columns[2][vertex]
-    return _gather(columns, corners[:, k])
-
-
-def _intersect(
-    out: _HitArrays,
-    rays: npt.NDArray[np.intp],
-    corners: npt.NDArray[Any],
-    columns: Vector,
-    d: Vector,
-    o: Vector,
-    smooth: Vector | None,
-) -> npt.NDArray[np.bool_]:
-    """Moller-Trumbore of ``rays`` against their triangles (``corners``), into ``out``; where a triangle is
-    parallel to its ray."""
-    v0, v1, v2 = (_corner(columns, corners, k) for k in range(3))
-    e1, e2 = _minus(v1, v0), _minus(v2, v0)
-    p = _cross(d, e2)
-    det = _dot(e1, p)
-    parallel = np.asarray(det == 0.0)
-    inverse = 1.0 / np.where(parallel, 1.0, det)
-    s = _minus(o, v0)
-    q = _cross(s, e1)
-    out.t[rays] = _dot(e2, q) * inverse
-    if smooth is None:
-        return parallel
-    u = _dot(s, p) * inverse
-    v = _dot(d, q) * inverse
-    out.uv[rays, 0], out.uv[rays, 1] = u, v
-    w = 1.0 - u - v
-    n0, n1, n2 = (_corner(smooth, corners, k) for k in range(3))
-    n = (
-        w * n0[0] + u * n1[0] + v * n2[0],
-        w * n0[1] + u * n1[1] + v * n2[1],
-        w * n0[2] + u * n1[2] + v * n2[2],
-    )
-    length = np.sqrt(_dot(n, n))
-    length = np.where(length > 0.0, length, 1.0)
-    for axis in range(3):
-        out.normal[rays, axis] = n[axis] / length
-    return parallel
 
 
 def projector_shadow(
@@ -267,31 +206,23 @@ def _binomial_filter(field: FloatArray, order: int) -> FloatArray:
     weights = [float(math.comb(order, k)) for k in range(order + 1)]
     gain = math.sqrt(sum(w * w for w in weights)) / 2.0**order  # per axis
     half = order // 2
+    divisor = 2.0**order * gain
     out = field
+    from softprop_data.simulate.kinect_kernels import binomial_pass  # numba: imported on first use
+
     for axis in (0, 1):
         padded = np.pad(out, [(half, order - half) if a == axis else (0, 0) for a in (0, 1)], mode="reflect")
-        size = out.shape[axis]
-        total = np.zeros_like(out)
-        for k, weight in enumerate(weights):
-            window = padded[k : k + size] if axis == 0 else padded[:, k : k + size]
-            total += weight * window
-        out = total / (2.0**order * gain)
+        out = binomial_pass(np.ascontiguousarray(padded, dtype=np.float64), np.array(weights), divisor, axis)
     return out
 
 
 def _flying(z: FloatArray, hit: npt.NDArray[np.bool_], model: KinectModel) -> FloatArray:
     """Per pixel (H, W), the depth jump to the 4-neighbour that differs most (0: no depth edge there)."""
-    height, width = z.shape
-    best = np.zeros_like(z)
-    padded = np.pad(z, 1, mode="edge")
-    padded_hit = np.pad(hit, 1, mode="edge")
-    for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
-        neighbour = padded[1 + dr : 1 + dr + height, 1 + dc : 1 + dc + width]
-        both = hit & padded_hit[1 + dr : 1 + dr + height, 1 + dc : 1 + dc + width]
-        jump = np.where(both, neighbour - z, 0.0)
-        best = np.where(np.abs(jump) > np.abs(best) + 1e-6, jump, best)  # ties (within 1 nm) keep the first
-    edge = np.abs(best) > np.maximum(model.flying_min_jump_mm, model.flying_jump * z)
-    return np.where(edge, best, 0.0)
+    from softprop_data.simulate.kinect_kernels import flying_jumps  # numba: imported on first use
+
+    z = np.ascontiguousarray(z, dtype=np.float64)
+    hit = np.ascontiguousarray(hit, dtype=np.bool_)
+    return flying_jumps(z, hit, float(model.flying_min_jump_mm), float(model.flying_jump), 1e-6)  # ties: the first
 
 
 def kinect_depth(
@@ -309,29 +240,37 @@ def kinect_depth(
     and the surface normal, ``shadowed`` where the projector cannot light it. Draws, always of the
     image's size: the flying-pixel mix and choice, the correlated and the white noise, dropouts.
     """
+    from softprop_data.simulate.kinect_kernels import noisy_depth  # numba: imported on first use
+
     width, height = resolution
     count = width * height
     jump = _flying(z_true.reshape(height, width), hit.reshape(height, width), model).reshape(-1)
     mix = rng.random(count)
     flies = rng.random(count) < model.flying_share
-    z = z_true + np.where(flies, mix * jump, 0.0)
-
     correlated = _binomial_filter(rng.standard_normal((height, width)), model.correlation_order).reshape(-1)
     white = rng.standard_normal(count)
     share = min(max(model.correlated_share, 0.0), 1.0)
-    unit = math.sqrt(share) * correlated + math.sqrt(1.0 - share) * white
     theta = np.arccos(np.clip(facing, 0.0, 1.0))
-    grazing = theta**2 / np.maximum(np.pi / 2.0 - theta, 1e-3) ** 2
-    sigma = (
-        model.axial_base_mm
-        + model.axial_quadratic * (z - model.axial_offset_mm) ** 2
-        + model.angle_sigma_mm / np.sqrt(np.maximum(z, 1.0) / 1000.0) * grazing
+    kept = rng.random(count)  # dropouts where not above model.dropout
+    parameters = [math.sqrt(share), math.sqrt(1.0 - share), model.axial_base_mm, model.axial_quadratic]
+    parameters += [model.axial_offset_mm, model.angle_sigma_mm, model.disparity_constant, model.grazing_cos]
+    parameters += [model.dropout, model.max_range_mm]
+    real = [np.ascontiguousarray(a, dtype=np.float64) for a in (z_true, jump, mix, correlated, white, theta, facing)]
+    masks = [np.ascontiguousarray(a, dtype=np.bool_) for a in (flies, hit, shadowed)]
+    # z = z_true + flying jump; sigma(z, theta); z + sigma * unit noise; disparity quantisation; the returns
+    z_f, jump_f, mix_f, correlated_f, white_f, theta_f, facing_f = real
+    depth, valid = noisy_depth(
+        z_f,
+        jump_f,
+        mix_f,
+        masks[0],
+        correlated_f,
+        white_f,
+        theta_f,
+        facing_f,
+        masks[1],
+        masks[2],
+        kept,
+        np.array(parameters),
     )
-    z_noisy = z + sigma * unit
-
-    disparity = np.round(model.disparity_constant / np.where(z_noisy > 0.0, z_noisy, np.inf))
-    z_quantised = model.disparity_constant / np.where(disparity > 0.0, disparity, np.inf)
-    valid = hit & ~shadowed & (facing > model.grazing_cos) & (rng.random(count) > model.dropout)
-    valid &= (disparity > 0.0) & (z_quantised < model.max_range_mm)
-    depth = np.where(valid, np.round(z_quantised), 0.0).astype(np.uint16)
     return depth, valid
