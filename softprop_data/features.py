@@ -1,4 +1,4 @@
-"""Cheap image features shared by the leakage report (``splits``) and the KNN baseline (``baselines``)."""
+"""Cheap image features shared by the leakage report (``splits``) and the KNN and linear baselines (``baselines``)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,19 @@ import numpy.typing as npt
 
 from softprop_data.format.reader import SoftPropDataset
 
-__all__ = ["THUMBNAIL", "thumbnail_features"]
+__all__ = ["THUMBNAIL", "camera_thumbnails", "thumbnail_features"]
 
 THUMBNAIL = 14  # the paper's KNN baseline compares 14x14 images
+
+
+def camera_thumbnails(dataset: SoftPropDataset, index: int, size: int = THUMBNAIL) -> list[npt.NDArray[np.uint8]]:
+    """Every camera's image of frame ``index`` area-averaged to ``size`` x ``size`` (size, size, 3), in camera order."""
+    import cv2
+
+    return [
+        np.asarray(cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA))
+        for image in dataset.images(index).values()
+    ]
 
 
 def thumbnail_features(dataset: SoftPropDataset, index: int) -> npt.NDArray[np.float32]:
@@ -17,10 +27,5 @@ def thumbnail_features(dataset: SoftPropDataset, index: int) -> npt.NDArray[np.f
 
     The paper's KNN space: the leakage report and the KNN baseline both compare frames in it.
     """
-    import cv2
-
-    small = [
-        cv2.resize(image, (THUMBNAIL, THUMBNAIL), interpolation=cv2.INTER_AREA).reshape(-1)
-        for image in dataset.images(index).values()
-    ]
+    small = [thumbnail.reshape(-1) for thumbnail in camera_thumbnails(dataset, index)]
     return np.concatenate(small).astype(np.float32) / 255.0

@@ -1,9 +1,23 @@
-"""Reference baselines that need no deep learning: the paper's KNN and the rest shape."""
+"""Reference baselines that need no deep learning: the paper's KNN, a linear map of the images, the rest shape."""
 
 from __future__ import annotations
 
-from softprop_data.baselines.errors import BaselineError
+from softprop_data.baselines.errors import BaselineError, BaselineUsageError
 from softprop_data.baselines.knn import KnnModel, fit_knn
+from softprop_data.baselines.linear import LINEAR_GRID, LinearChoice, LinearGrid, LinearModel, fit_linear
 from softprop_data.baselines.run import BASELINES, BaselineRun, run_baseline
 
-__all__ = ["BASELINES", "BaselineError", "BaselineRun", "KnnModel", "fit_knn", "run_baseline"]
+__all__ = [
+    "BASELINES",
+    "LINEAR_GRID",
+    "BaselineError",
+    "BaselineRun",
+    "BaselineUsageError",
+    "KnnModel",
+    "LinearChoice",
+    "LinearGrid",
+    "LinearModel",
+    "fit_knn",
+    "fit_linear",
+    "run_baseline",
+]

@@ -34,8 +34,9 @@ def rest_shape(dataset: SoftPropDataset) -> npt.NDArray[np.float32]:
     return np.asarray(shape, dtype=np.float32)
 
 
-def check_poses(dataset: SoftPropDataset, indices: Sequence[int]) -> None:
-    """Refuse frames of ``indices`` whose session records poses but whose pose is invalid: nothing places them."""
+def check_poses(dataset: SoftPropDataset, indices: Sequence[int], method: str = "rest") -> None:
+    """Refuse frames of ``indices`` whose session records poses but whose pose is invalid: nothing places them
+    (``method``: the whole-body baseline, named in the refusal)."""
     valid: dict[str, npt.NDArray[np.bool_] | None] = {}
     invalid: list[str] = []
     for index in indices:
@@ -48,6 +49,6 @@ def check_poses(dataset: SoftPropDataset, indices: Sequence[int]) -> None:
             invalid.append(f"{ref.uid} (/sessions/{ref.session}/pose/valid)")
     if invalid:
         raise BaselineError(
-            f"{dataset.path}: {len(invalid)} frame(s) to predict have no valid pose (first: {invalid[0]}); the rest "
-            "baseline is a whole-body prediction that score places by the pose, so split without those frames"
+            f"{dataset.path}: {len(invalid)} frame(s) to predict have no valid pose (first: {invalid[0]}); the "
+            f"{method} baseline is a whole-body prediction that score places by the pose, so split without those frames"
         )

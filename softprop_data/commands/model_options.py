@@ -34,10 +34,11 @@ def model_device_option() -> Callable[[Command], Command]:
 def model_option() -> Callable[[Command], Command]:
     return click.option(
         "--model",
-        type=click.Choice(["deepsoro", "foldingnet"]),
+        type=click.Choice(["deepsoro", "foldingnet", "residual"]),
         default="deepsoro",
         show_default=True,
-        help="deepsoro: the improved decoder p = f(l(g) + c); foldingnet: the original, for comparison.",
+        help="deepsoro: the improved decoder p = f(l(g) + c); foldingnet: the original, for comparison; residual: "
+        "p = g + f(l(g) + c) from the body's rest surface (needs --target body), starting as the rest shape.",
     )
 
 
@@ -69,9 +70,9 @@ def training_options(function: Command) -> Command:
         click.option(
             "--prototype",
             type=click.Choice(["grid", "half-cylinder", "body"]),
-            default="grid",
-            show_default=True,
-            help="What the decoders fold: the paper's planar grid, a half cylinder, or the dataset's /body.",
+            default=None,
+            help="What the decoders fold: the paper's planar grid, a half cylinder, or the dataset's /body  "
+            "[default: grid; body with --model residual, the only one it takes].",
         ),
         click.option(
             "--target",
@@ -80,6 +81,14 @@ def training_options(function: Command) -> Command:
             show_default=True,
             help="views: a decoder per external view (the paper's); body: one decoder, the whole body in the "
             "body frame, trained with a visibility-aware loss and written as /views/all.",
+        ),
+        click.option(
+            "--supervision",
+            type=click.Choice(["clouds", "truth"]),
+            default="clouds",
+            show_default=True,
+            help="clouds: the views' partial clouds (the paper's); truth: area samples of each training frame's "
+            "noiseless truth surface (needs --target body and a dataset with truth).",
         ),
         seed_option("Seeds the weights, shuffling and point samples.", minimum=None),
         workers_option("DataLoader workers.", default=0, minimum=0),

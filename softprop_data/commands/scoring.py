@@ -22,7 +22,7 @@ from softprop_data.commands.scheduling import scheduler_option
 
 __all__ = ["COMMANDS"]
 
-_BASELINES = ["knn", "rest"]  # softprop_data.baselines.BASELINES, known without importing the library
+_BASELINES = ["knn", "linear", "rest"]  # softprop_data.baselines.BASELINES, known without importing the library
 _TABLE = [
     "hausdorff_mm",
     "hd95_mm",
@@ -104,7 +104,7 @@ def score(
 @click.command("baseline")
 @click.argument("name", type=click.Choice(_BASELINES))
 @click.argument("dataset", type=INPUT_FILE)
-@split_option(help="The split: the baseline fits on its train part.")
+@split_option(help="The split: the baseline fits on its train part (linear chooses on its val part).")
 @click.option("-o", "--output", type=NEW_FILE, required=True, help="The submission to write.")
 @part_option("The split part to predict.")
 @click.option(
@@ -119,7 +119,8 @@ def score(
 def baseline(
     name: str, dataset: Path, split_path: Path, output: Path, part: str, dims: int, overwrite: bool, as_json: bool
 ) -> None:
-    """Fit a reference baseline (the paper's knn, or the rest shape) and write its submission."""
+    """Fit a reference baseline and write its submission: the paper's knn, linear (ridge from the images to the
+    truth's shape PCA, chosen on val) or the rest shape."""
     from softprop_data.baselines import run_baseline
 
     summary = run_baseline(
@@ -132,6 +133,8 @@ def baseline(
         f"{output}: {name} predictions for {summary.frames} frames, {summary.runtime_ms_per_frame:.2f} ms/frame, "
         f"{summary.stored_floats:,} stored floats"
     )
+    if summary.choice is not None:
+        click.echo(f"  {summary.choice.describe()}")
 
 
 COMMANDS: list[click.Command] = [score, baseline]

@@ -14,7 +14,15 @@ import numpy.typing as npt
 
 from softprop_data.metrics.errors import MetricError
 
-__all__ = ["frame_seed", "poisson_spacing", "sample_surface", "sample_surface_and_area", "surface_area"]
+__all__ = [
+    "frame_seed",
+    "interpolate_surface",
+    "poisson_spacing",
+    "sample_surface",
+    "sample_surface_and_area",
+    "surface_area",
+    "surface_barycentrics",
+]
 
 
 def frame_seed(uid: str) -> int:
@@ -53,6 +61,32 @@ def sample_surface_and_area(
 ) -> tuple[npt.NDArray[np.float64], float]:
     """:func:`sample_surface` and :func:`surface_area` of one mesh, the triangles' areas computed once."""
     points, triangles = _mesh(vertices, faces)
+    corners, weights, total = _barycentrics(points, triangles, count, seed)
+    return interpolate_surface(points, corners, weights), total
+
+
+def surface_barycentrics(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, count: int, seed: int
+) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.float64]]:
+    """Where :func:`sample_surface` puts its points: each sample's triangle corners (count, 3) and barycentric
+    weights (count, 3). ``interpolate_surface(vertices, *surface_barycentrics(...))`` is ``sample_surface``, bit
+    for bit; on another mesh of the same faces (a deformed body) it gives the same places on the surface."""
+    corners, weights, _ = _barycentrics(*_mesh(vertices, faces), count, seed)
+    return corners, weights
+
+
+def interpolate_surface(
+    vertices: npt.ArrayLike, corners: npt.NDArray[np.intp], weights: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
+    """The points ``w0 v[c0] + w1 v[c1] + w2 v[c2]`` (count, 3) of :func:`surface_barycentrics`' samples."""
+    points = np.asarray(vertices, dtype=np.float64)
+    a, b, c = points[corners[:, 0]], points[corners[:, 1]], points[corners[:, 2]]
+    return np.asarray(weights[:, 0:1] * a + weights[:, 1:2] * b + weights[:, 2:3] * c)
+
+
+def _barycentrics(
+    points: npt.NDArray[np.float64], triangles: npt.NDArray[np.intp], count: int, seed: int
+) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.float64], float]:
     if count < 1:
         raise MetricError(f"sample at least one point, not {count}")
     areas = _triangle_areas(points, triangles)
@@ -64,10 +98,8 @@ def sample_surface_and_area(
     chosen = np.minimum(np.searchsorted(cumulative, rng.random(count) * cumulative[-1], side="right"), len(areas) - 1)
     r1, r2 = rng.random(count), rng.random(count)
     root = np.sqrt(r1)
-    corners = triangles[chosen]
-    a, b, c = points[corners[:, 0]], points[corners[:, 1]], points[corners[:, 2]]
-    samples = np.asarray((1.0 - root)[:, None] * a + (root * (1.0 - r2))[:, None] * b + (root * r2)[:, None] * c)
-    return samples, total
+    weights = np.stack([1.0 - root, root * (1.0 - r2), root * r2], axis=1)
+    return triangles[chosen], weights, total
 
 
 def poisson_spacing(area_mm2: float, count: int) -> float:

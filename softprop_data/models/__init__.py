@@ -1,7 +1,8 @@
 """Reference models in plain torch: the DeepSoRo network and the original FoldingNet decoder.
 
 A ResNet18 encoder maps the internal images (3 x cameras channels) to a latent code; one
-decoder per external view folds a prototype into that view's cloud. ``train`` fits them with
+decoder per external view folds a prototype into that view's cloud (or one decoder, for the
+whole body: ``target="body"``, where the residual decoder offsets the body's rest surface). ``train`` fits them with
 the paper's multi-view Chamfer loss, ``predict`` writes a submission, ``bench_network`` times
 inference like the paper's Table II and ``ablate`` reproduces Tables III and IV.
 torch is the optional ``[models]`` extra: nothing outside this subpackage imports it.
@@ -13,7 +14,7 @@ from softprop_data.models.ablate import ablate
 from softprop_data.models.bench import BenchRow, bench_network
 from softprop_data.models.checkpoint import load_network
 from softprop_data.models.data import FrameDataset, collate_frames, make_loader
-from softprop_data.models.decoders import FoldingNetDecoder, ImprovedFoldingDecoder
+from softprop_data.models.decoders import FoldingNetDecoder, ImprovedFoldingDecoder, ResidualFoldingDecoder
 from softprop_data.models.encoder import ResNet18Encoder
 from softprop_data.models.errors import CheckpointError, ModelError
 from softprop_data.models.network import ModelConfig, ShapeNetwork
@@ -29,6 +30,7 @@ __all__ = [
     "ModelConfig",
     "ModelError",
     "ResNet18Encoder",
+    "ResidualFoldingDecoder",
     "ShapeNetwork",
     "TrainConfig",
     "ablate",

@@ -52,7 +52,8 @@ __all__ = [
 
 RUN_FILE = "run.json"
 RUN_SCHEMA = "softprop-run"
-RUN_VERSION = "1.2.0"  # 1.1: history rows by step, version, selection; 1.2: training_identity; 1.0, 1.1 still read
+RUN_VERSION = "1.3.0"  # 1.1: rows by step, version, selection; 1.2: training_identity; 1.3: train.supervision,
+# the residual model and its step-0 row (train_loss null); all earlier 1.x still read
 RUN_LIMIT_BYTES = 64 * 1024 * 1024  # far beyond the history of a million epochs
 TRAINING_FRAMES_FILE = "training_frames.json"
 TRAINING_FRAMES_SCHEMA = "softprop-training-frames"
@@ -63,10 +64,11 @@ _FRAME_UID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}/[0-9]{6,12}")
 
 class EpochRecord(TypedDict):
     """One evaluation (in runs before 1.1, one epoch); without a val part the training loss stands in
-    for ``val_loss``. ``train_loss``, ``steps`` and ``seconds`` cover the steps since the previous row."""
+    for ``val_loss``. ``train_loss``, ``steps`` and ``seconds`` cover the steps since the previous row
+    (``train_loss`` is None in a row of no step: a residual run's step 0)."""
 
     epoch: int
-    train_loss: float
+    train_loss: float | None
     steps: int
     seconds: float
     stopped_by_budget: bool

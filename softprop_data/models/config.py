@@ -8,6 +8,7 @@ from typing import Any
 from softprop_data.models.decoders import DECODERS
 from softprop_data.models.encoder import RESNET_FEATURES
 from softprop_data.models.errors import OptionError
+from softprop_data.models.loss import SUPERVISIONS
 from softprop_data.models.network import TARGETS
 from softprop_data.models.prototypes import PROTOTYPES
 from softprop_data.models.run_checks import range_problem
@@ -34,7 +35,7 @@ class TrainConfig:
     latent: int = 512
     project: bool | None = None  # a layer from ResNet's 512 features to the latent; None: when latent is not 512
     points: int = 1024  # per view, for the prototype and the ground-truth samples
-    prototype: str = "grid"
+    prototype: str | None = None  # None: "body" for the residual decoder (the only one it takes), else "grid"
     seed: int = 0
     workers: int = 0
     device: str = "auto"
@@ -43,10 +44,13 @@ class TrainConfig:
     eval_every: int | None = None  # validate every N steps; None: once per epoch (and always at the end)
     checkpoint_every: int | None = None  # last.pt every N steps; None: at each validation (and on SIGINT)
     target: str = "views"  # "views": a decoder per view (the paper's); "body": one decoder, the whole body
+    supervision: str = "clouds"  # "clouds": the views' partial clouds (the paper's); "truth": the truth surface
 
     def __post_init__(self) -> None:
         if self.project is None:
             object.__setattr__(self, "project", self.latent != RESNET_FEATURES)
+        if self.prototype is None:
+            object.__setattr__(self, "prototype", "body" if self.model == "residual" else "grid")
 
     def check(self) -> None:
         """The options held to the ranges of run.json (``run_checks.RANGES``), so every run written reads back."""
@@ -56,6 +60,9 @@ class TrainConfig:
             raise OptionError(f"unknown prototype {self.prototype!r}; use one of {', '.join(PROTOTYPES)}")
         if self.target not in TARGETS:
             raise OptionError(f"unknown target {self.target!r}; use one of {', '.join(TARGETS)}")
+        if self.supervision not in SUPERVISIONS:
+            raise OptionError(f"unknown supervision {self.supervision!r}; use one of {', '.join(SUPERVISIONS)}")
+        self._check_combination()
         if self.epochs is not None and self.steps is not None:
             raise OptionError("give --epochs or --steps, not both: one of them sets how long training runs")
         values: list[tuple[str, str, Any]] = [
@@ -70,6 +77,18 @@ class TrainConfig:
             problem = range_problem(value, bounds)
             if problem is not None:
                 raise OptionError(f"training option {option_flag(option)} {problem}; see docs/models.md for the ranges")
+
+    def _check_combination(self) -> None:
+        """The options that only make sense together: the residual decoder and truth supervision need the body."""
+        if self.model == "residual" and self.target != "body":
+            raise OptionError("--model residual needs --target body: it offsets the whole body's rest surface")
+        if self.model == "residual" and self.prototype != "body":
+            raise OptionError(
+                f"--model residual folds the body's rest surface, not --prototype {self.prototype}: "
+                "leave --prototype out (it is body) or give --prototype body"
+            )
+        if self.supervision == "truth" and self.target != "body":
+            raise OptionError("--supervision truth needs --target body: the truth is the whole body's surface")
 
     def total_steps(self, steps_per_epoch: int) -> int:
         """Optimizer steps in all: ``steps``, else ``epochs`` whole epochs (``DEFAULT_EPOCHS`` without either)."""

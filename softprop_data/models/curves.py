@@ -28,11 +28,12 @@ __all__ = [
     "CURVES_CSV",
     "CURVES_PNG",
     "PLATEAU_GAIN",
+    "PLATEAU_WINDOW",
     "curves_csv",
     "curves_png",
-    "last_fifth_gain",
     "loss_panel",
     "summary_lines",
+    "trend_gain",
     "write_curves",
 ]
 
@@ -81,7 +82,8 @@ def _series(text: str) -> tuple[list[tuple[float, float]], list[tuple[float, flo
     """(step, train loss) and (step, val loss) pairs from the CSV text."""
     train, val = [], []
     for row in csv.DictReader(io.StringIO(text)):
-        train.append((float(row["step"]), float(row["train_loss"])))
+        if row["train_loss"]:  # empty in a row of no step (a residual run's step 0)
+            train.append((float(row["step"]), float(row["train_loss"])))
         if row["val_loss"]:
             val.append((float(row["step"]), float(row["val_loss"])))
     return train, val
@@ -212,39 +214,40 @@ def write_curves(folder: Path, history: Sequence[Mapping[str, Any]], has_val: bo
         temporary.write_bytes(curves_png(text))
 
 
-PLATEAU_FRACTION = 0.2
+PLATEAU_WINDOW = 5
 PLATEAU_GAIN = 0.02
-"""A run has reached its plateau when its val loss improves by less than 2% over its last fifth of steps."""
+"""The plateau rule: the mean val loss of the last 5 evaluations improves on the mean of the 5 before by under 2%."""
 
 
-def last_fifth_gain(history: Sequence[Mapping[str, Any]], fraction: float = PLATEAU_FRACTION) -> float | None:
-    """How much the val loss improved over the last ``fraction`` of the steps, relative to where it began:
-    (v(s0) - min over the rows after s0 of v) / v(s0), with s0 the last row at or before (1 - fraction) x the
-    last step; negative where every later row is worse. None without a val loss, with too few rows to tell, or
-    where v(s0) is not positive."""
-    rows = [row for row in history if row.get("val_chamfer_mm") is not None and "step" in row]
-    if len(rows) < 2:
+def trend_gain(history: Sequence[Mapping[str, Any]], window: int = PLATEAU_WINDOW) -> float | None:
+    """How much the val loss's trend improved: (mean of the ``window`` rows before the last ``window`` - mean of
+    the last ``window``) / the former, over the rows with a val part; negative where it rose. None without a val
+    part, with fewer than 2 x ``window`` rows, or where the earlier mean is not positive."""
+    losses = [float(row["val_loss"]) for row in history if row.get("val_chamfer_mm") is not None]
+    if len(losses) < 2 * window:
         return None
-    cut = (1.0 - fraction) * rows[-1]["step"]
-    before = [row for row in rows if row["step"] <= cut]
-    if not before or before[-1] is rows[-1]:
-        return None
-    start = before[-1]
-    later = rows[rows.index(start) + 1 :]
-    begun = float(start["val_loss"])
-    if not begun > 0:
-        return None
-    return (begun - min(float(row["val_loss"]) for row in later)) / begun
+    before = sum(losses[-2 * window : -window]) / window
+    last = sum(losses[-window:]) / window
+    return (before - last) / before if before > 0 else None
 
 
-def _plateau_verdict(gain: float) -> str:
-    if gain < 0:
+def _plateau_verdict(history: Sequence[Mapping[str, Any]]) -> str | None:
+    evaluations = sum(1 for row in history if row.get("val_chamfer_mm") is not None)
+    if evaluations == 0:
+        return None
+    if evaluations < 2 * PLATEAU_WINDOW:
         return (
-            f"val loss rose {100 * -gain:.1f}% over the last fifth of the steps (past its best, or noise; "
-            "best.pt keeps the lowest)"
+            f"{evaluations} val evaluations: too few to tell a plateau (the rule compares the mean of the last "
+            f"{PLATEAU_WINDOW} with the {PLATEAU_WINDOW} before)"
         )
+    gain = trend_gain(history)
+    if gain is None:
+        return None
+    rule = f"mean of the last {PLATEAU_WINDOW} val evaluations against the {PLATEAU_WINDOW} before"
+    if gain < 0:
+        return f"val loss rose {100 * -gain:.1f}% ({rule}): a plateau, or past its best (best.pt keeps the lowest)"
     verdict = "a plateau" if gain < PLATEAU_GAIN else "still learning"
-    return f"val loss improved {100 * gain:.1f}% over the last fifth of the steps ({verdict}: under 2% is one)"
+    return f"val loss improved {100 * gain:.1f}% ({rule}): {verdict} (under 2% is one)"
 
 
 def summary_lines(run: Mapping[str, Any], folder: Path) -> list[str]:
@@ -253,8 +256,9 @@ def summary_lines(run: Mapping[str, Any], folder: Path) -> list[str]:
     for record in run["history"]:
         budget = ", budget reached" if record["stopped_by_budget"] else ""
         where = f"step {record['step']:>6}" if "step" in record else f"epoch {record['epoch']:>3}"
+        train = "-" if record["train_loss"] is None else f"{record['train_loss']:.4f}"
         lines.append(
-            f"  {where}: train {record['train_loss']:.4f}, val {record['val_loss']:.4f} "
+            f"  {where}: train {train}, val {record['val_loss']:.4f} "
             f"({record['steps']} steps, {record['seconds']:.0f} s{budget})"
         )
     best = run["best"]
@@ -264,7 +268,7 @@ def summary_lines(run: Mapping[str, Any], folder: Path) -> list[str]:
         f"{folder}: {run['model']['model']}, {run['parameters']['total']:,} weights "
         f"(KNN would store {run['knn_stored_floats']:,} floats); best.pt at {chosen or 'none'} ({by})"
     )
-    gain = last_fifth_gain(run["history"])
-    if gain is not None:
-        lines.append("  " + _plateau_verdict(gain))
+    verdict = _plateau_verdict(run["history"])
+    if verdict is not None:
+        lines.append("  " + verdict)
     return lines

@@ -19,6 +19,11 @@ With ``geometry`` (for ``--target body``), items also carry where each view saw 
 ``view_body`` (V, 4, 4) float64, T_view_body, and ``masks``, each view's stored pixel classes (or
 1.0 visibility) or None where absent (``placement.py``; 77 KB a view at 320x240, cached too).
 Construction then refuses frames without a valid pose and views without a mask.
+
+With ``truth`` (for ``--supervision truth``), items also carry ``truth`` (P, 3) float32: ``points_per_view``
+area samples of the frame's noiseless truth surface (the deformed rest mesh, body frame), normalised like
+the clouds and drawn from (seed + epoch, frame uid) (``truth.py``); the truth's vertices are cached (12 bytes
+a vertex). Construction then refuses frames without truth (``MissingTruthError``).
 """
 
 from __future__ import annotations
@@ -35,8 +40,10 @@ import torch
 import torch.utils.data
 
 from softprop_data.format.reader import SoftPropDataset, open_dataset
+from softprop_data.metrics.oracle import sample_surface
 from softprop_data.models.errors import ModelError
 from softprop_data.models.placement import ViewCamera, body_poses, check_masks, sessions_of, view_cameras
+from softprop_data.models.truth import check_truth, truth_seed
 from softprop_data.records.dataset import ViewCloud
 from softprop_data.splits import SplitError, check_manifest, cited_fingerprint, read_manifest
 
@@ -81,6 +88,7 @@ class _Stored(NamedTuple):
     planes: npt.NDArray[np.uint8]
     clouds: tuple[npt.NDArray[np.float32] | None, ...]
     masks: tuple[npt.NDArray[Any] | None, ...] = ()  # with geometry: each view's pixel classes or visibility
+    truth: npt.NDArray[np.float32] | None = None  # with truth: the truth surface's vertices (R, 3), mm
 
 
 class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
@@ -98,9 +106,12 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
         clouds: bool = True,
         cache_bytes: int = DEFAULT_CACHE_BYTES,
         geometry: bool = False,
+        truth: bool = False,
     ) -> None:
         if points_per_view is not None and points_per_view < 1:
             raise FrameDataError(f"points_per_view {points_per_view} must be positive, or None for every point")
+        if truth and points_per_view is None:
+            raise FrameDataError("truth samples need a count: give points_per_view")
         if cache_bytes < 0:
             raise FrameDataError(f"cache_bytes {cache_bytes} must be 0 (no cache) or more")
         self.path = Path(path)
@@ -124,6 +135,10 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
             self._located = sessions_of(dataset, self._indices) if geometry else []
             if geometry:
                 check_masks(dataset, self._indices, self.frame_uids)
+            self.read_truth = truth
+            if truth:
+                check_truth(dataset, self._indices, self.frame_uids)
+            self._faces = np.asarray(dataset.body.rest_faces, dtype=np.int64) if truth else None
         self.channels = 3 * len(self.cameras)
         # shared memory, so set_epoch in the parent reaches persistent workers too
         self._epoch = torch.zeros(1, dtype=torch.int64).share_memory_()
@@ -204,7 +219,8 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
     def __getitem__(self, i: int) -> dict[str, Any]:
         """One frame: ``images`` (channels, H, W) float32 in [0, 1]; ``clouds`` (V, P, 3) float32,
         normalised (or mm), zero where absent or padded; ``lengths`` (V,) int64; ``present`` (V,) bool;
-        ``frame_uid``; ``index`` (position in ``frame_uids``); with ``geometry``, ``view_body`` and ``masks``."""
+        ``frame_uid``; ``index`` (position in ``frame_uids``); with ``geometry``, ``view_body`` and ``masks``;
+        with ``truth``, ``truth`` (P, 3) float32, samples of the truth surface, normalised (or mm)."""
         if not 0 <= i < len(self):
             raise IndexError(f"{self.path}: item {i} out of range 0..{len(self) - 1}")
         uid = self.frame_uids[i]
@@ -225,6 +241,8 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
         if self._world_body is not None:
             item["view_body"] = torch.from_numpy(self._view_world @ self._world_body[i])
             item["masks"] = stored.masks
+        if stored.truth is not None:
+            item["truth"] = torch.from_numpy(self._truth_points(stored.truth, uid))
         return item
 
     def _stored(self, i: int) -> _Stored:
@@ -238,8 +256,10 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
         else:
             clouds = tuple(dataset.cloud(view, index) if self.read_clouds else None for view in self.views)
             stored = _Stored(self._planes(dataset, index), clouds)
+        if self.read_truth:
+            stored = stored._replace(truth=dataset.truth(index))
         arrays: list[npt.NDArray[Any]] = [stored.planes]
-        arrays += [array for array in (*stored.clouds, *stored.masks) if array is not None]
+        arrays += [array for array in (*stored.clouds, *stored.masks, stored.truth) if array is not None]
         size = sum(array.nbytes for array in arrays)
         if self._cached_bytes + size <= self.cache_bytes:
             for array in arrays:
@@ -272,6 +292,16 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
                 image = np.asarray(cv2.resize(image, (width, height), interpolation=interpolation), dtype=np.uint8)
             planes.append(np.transpose(image, (2, 0, 1)))
         return np.concatenate(planes)
+
+    def _truth_points(self, vertices: npt.NDArray[np.float32], uid: str) -> npt.NDArray[np.float32]:
+        """``points_per_view`` area samples of the truth surface, drawn from (seed + epoch, uid), normalised."""
+        if self._faces is None or self.points_per_view is None:
+            raise FrameDataError(f"{self.path}: this dataset was opened without truth; pass truth=True")
+        seed = truth_seed(self.seed + int(self._epoch.item()), uid)
+        points = sample_surface(vertices, self._faces, self.points_per_view, seed)
+        if not self.normalize:
+            return points.astype(np.float32)
+        return ((points - self.center) / self.scale).astype(np.float32)
 
     def _cloud(self, points: npt.NDArray[np.float32] | None, uid: str, view: str) -> npt.NDArray[np.float32]:
         if points is None:
@@ -310,6 +340,8 @@ def collate_frames(batch: list[dict[str, Any]]) -> dict[str, Any]:
     if "view_body" in batch[0]:
         collated["view_body"] = torch.stack([item["view_body"] for item in batch])
         collated["masks"] = [item["masks"] for item in batch]
+    if "truth" in batch[0]:
+        collated["truth"] = torch.stack([item["truth"] for item in batch])
     return collated
 
 

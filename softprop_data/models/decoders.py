@@ -8,6 +8,10 @@ W1 c is computed per frame. The result is the same function, computed in another
 
 Original (FoldingNet): two folds, each an MLP over [c, x] concatenated: (K + 3) -> 512 -> 512 -> 3
 from the prototype, then (K + 3) -> 512 -> 512 -> 3 from the first fold's output.
+
+Residual (``--model residual``): the improved decoder's network as an offset from the prototype point,
+p = g + f(l(g) + c), for the body's rest surface as g. f's last layer starts at zero (weights and bias),
+so the untrained network predicts the rest shape and training starts from there.
 """
 
 from __future__ import annotations
@@ -17,9 +21,9 @@ import itertools
 import torch
 from torch import nn
 
-__all__ = ["DECODERS", "FoldingNetDecoder", "ImprovedFoldingDecoder", "make_decoder"]
+__all__ = ["DECODERS", "FoldingNetDecoder", "ImprovedFoldingDecoder", "ResidualFoldingDecoder", "make_decoder"]
 
-DECODERS = ("deepsoro", "foldingnet")
+DECODERS = ("deepsoro", "foldingnet", "residual")
 
 
 def _mlp(*sizes: int) -> nn.Sequential:
@@ -75,6 +79,23 @@ class ImprovedFoldingDecoder(nn.Module):
         return super().train(mode)
 
 
+class ResidualFoldingDecoder(ImprovedFoldingDecoder):
+    """The improved decoder as an offset from the prototype: p = g + f(l(g) + c), f's last layer zero at first."""
+
+    def __init__(self, latent: int = 512, hidden: int = 512, lift_hidden: int = 256) -> None:
+        super().__init__(latent, hidden, lift_hidden)
+        last = self.rest[-1]
+        assert isinstance(last, nn.Linear)
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
+
+    def forward(self, codes: torch.Tensor, prototype: torch.Tensor) -> torch.Tensor:
+        return prototype[None] + super().forward(codes, prototype)
+
+    def forward_plain(self, codes: torch.Tensor, prototype: torch.Tensor) -> torch.Tensor:
+        return prototype[None] + super().forward_plain(codes, prototype)
+
+
 class FoldingNetDecoder(nn.Module):
     """The original FoldingNet decoder: the code concatenated to the points, folded twice."""
 
@@ -95,4 +116,6 @@ def make_decoder(kind: str, latent: int) -> nn.Module:
         return ImprovedFoldingDecoder(latent)
     if kind == "foldingnet":
         return FoldingNetDecoder(latent)
+    if kind == "residual":
+        return ResidualFoldingDecoder(latent)
     raise ValueError(f"unknown decoder {kind!r}; use one of {', '.join(DECODERS)}")

@@ -8,6 +8,9 @@ atomically; it holds everything an exact resume needs (``LAST_FORMAT``): weights
 state, the step, the random states (``order.py``), the history, the best row and the training
 loss gathered since the last row. ``run.json`` and the curves follow it. Validation restores
 torch's random state after itself, so the evaluation cadence never changes the weights.
+``evaluate_first`` (the residual decoder, which starts as the rest shape) also validates at step 0,
+before any step: a row with no training loss (``train_loss`` null), so that best.pt can be the
+untrained network.
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ from softprop_data.models.checkpoint import (
 from softprop_data.models.curves import write_curves
 from softprop_data.models.data import FrameDataset, collate_frames, make_loader
 from softprop_data.models.errors import CheckpointError, ModelError
-from softprop_data.models.loss import batch_visible_chamfer, multiview_chamfer
+from softprop_data.models.loss import batch_visible_chamfer, multiview_chamfer, truth_chamfer
 from softprop_data.models.network import BODY_DECODER, ShapeNetwork
 from softprop_data.models.order import EpochBatches, order_seed, random_states
 from softprop_data.models.placement import Placer
@@ -84,10 +87,14 @@ def batch_loss(
     prototype: torch.Tensor,
     device: torch.device,
     placer: Placer | None = None,
+    supervision: str = "clouds",
 ) -> torch.Tensor:
-    """The multi-view Chamfer loss of one batch; for a whole-body network (``placer`` given) the
-    visibility-aware one (``loss.visible_chamfer``)."""
+    """The multi-view Chamfer loss of one batch; for a whole-body network the visibility-aware one
+    (``loss.visible_chamfer``, ``placer`` given), or with ``supervision`` "truth" the Chamfer against
+    the truth surface's samples (``loss.truth_chamfer``)."""
     codes = network.encoder(batch["images"].to(device))
+    if network.config.target == "body" and supervision == "truth":
+        return truth_chamfer(network.decoder(BODY_DECODER)(codes, prototype), batch["truth"].to(device))
     if network.config.target == "body":
         if placer is None:
             raise ModelError("a whole-body network's loss needs the views' placement; load the data with geometry")
@@ -162,6 +169,8 @@ class StepLoop:
     deadline: float | None = None
     progress: Callable[[Progress], None] | None = None
     placer: Placer | None = None  # a whole-body network's views
+    supervision: str = "clouds"
+    evaluate_first: bool = False  # validate at step 0 too (a fresh run only)
     step: int = 0
     history: list[EpochRecord] = field(default_factory=list)
     best: BestStep | None = None
@@ -188,6 +197,9 @@ class StepLoop:
         """Train from ``self.step`` to ``self.total`` (or the deadline); raise ``TrainingInterrupted`` on SIGINT."""
         self.clock = time.monotonic()
         with _Interrupts() as interrupts:
+            if self.evaluate_first and self.step == 0 and not self.history:
+                self._evaluate(1, False)
+                self._save(1)
             while self.step < self.total:
                 if self._epoch(interrupts):
                     return
@@ -229,7 +241,7 @@ class StepLoop:
         return False
 
     def _train_step(self, batch: dict[str, Any]) -> float:
-        loss = batch_loss(self.network, batch, self.prototype, self.device, self.placer)
+        loss = batch_loss(self.network, batch, self.prototype, self.device, self.placer, self.supervision)
         value = float(loss.detach())
         if not math.isfinite(value):
             raise ModelError(f"training diverged at step {self.step + 1} (loss {value}); lower the learning rate")
@@ -240,8 +252,14 @@ class StepLoop:
 
     def _evaluate(self, epoch: int, budget: bool) -> None:
         """A history row for the steps since the last one; best.pt when it is the lowest so far."""
-        train_loss = self.pending.loss_sum / max(self.pending.steps, 1)
+        train_loss = self.pending.loss_sum / self.pending.steps if self.pending.steps else None
         val_loss = self._validate(self.val_set) if self.val_set is not None else train_loss
+        if val_loss is None:
+            raise ModelError("a row with no step since the last one needs a val part to validate on")
+        if not math.isfinite(val_loss):  # the training loss is checked at every step; a val loss only here
+            raise ModelError(
+                f"{self.run_dir}: training diverged by step {self.step} (val loss {val_loss}); lower the learning rate"
+            )
         chamfer_mm = val_loss * self.train_set.scale if self.val_set is not None else None
         self.history.append(
             EvalRecord(
@@ -268,7 +286,8 @@ class StepLoop:
         total, batches = 0.0, 0
         with torch.no_grad():
             for batch in make_loader(data, batch_size=self.batch_size, workers=0):
-                total += float(batch_loss(self.network, batch, self.prototype, self.device, self.placer))
+                loss = batch_loss(self.network, batch, self.prototype, self.device, self.placer, self.supervision)
+                total += float(loss)
                 batches += 1
         self.network.train()
         torch.set_rng_state(state)

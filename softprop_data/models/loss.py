@@ -25,6 +25,10 @@ D(P; G, V) = 1/2 (1 / sum_i |G_i|) sum_i sum_{g in G_i} min_{p in P} ||g - p||
 so every measured point pulls the prediction (GT -> prediction over all points), and a predicted
 point is charged only by a view that could have seen it (prediction -> GT over the visible ones).
 The loss of a batch is the mean of D over its frames that have any ground truth.
+
+Truth supervision (``truth_chamfer``, ``--supervision truth``, whole-body target only): D_Chamfer
+between the prediction and area samples of the frame's noiseless truth surface (the whole body,
+every side of it), the mean over the batch's frames.
 """
 
 from __future__ import annotations
@@ -34,13 +38,18 @@ from collections.abc import Callable, Sequence
 import torch
 
 __all__ = [
+    "SUPERVISIONS",
     "batch_visible_chamfer",
     "chamfer_distance",
     "dense_chamfer_distance",
     "dense_multiview_chamfer",
     "multiview_chamfer",
+    "truth_chamfer",
     "visible_chamfer",
 ]
+
+SUPERVISIONS = ("clouds", "truth")
+"""What a network learns from: the views' partial clouds (the paper's), or the whole truth surface."""
 
 _EPSILON = 1e-12  # keeps the square root differentiable where a point sits exactly on another
 _SEARCH_ELEMENTS = 1 << 20  # the nearest-neighbour search takes frames in chunks of at most this many pairs
@@ -201,3 +210,9 @@ def batch_visible_chamfer(
     if not bool(measured.any()):
         return prediction.sum() * 0.0
     return distances[measured].mean()
+
+
+def truth_chamfer(prediction: torch.Tensor, truth: torch.Tensor) -> torch.Tensor:
+    """The mean D_Chamfer of (B, P, 3) predictions against (B, T, 3) samples of each frame's truth surface."""
+    lengths = torch.full((truth.shape[0],), truth.shape[1], dtype=torch.int64, device=truth.device)
+    return chamfer_distance(prediction, truth, lengths).mean()

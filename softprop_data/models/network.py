@@ -29,7 +29,7 @@ BODY_DECODER = "all"
 class ModelConfig:
     """Everything needed to rebuild a network; stored as JSON beside its weights."""
 
-    model: str  # "deepsoro" (improved decoder) or "foldingnet" (original decoder)
+    model: str  # "deepsoro" (improved decoder), "foldingnet" (original) or "residual" (p = g + f(l(g) + c))
     views: tuple[str, ...]
     channels: int
     latent: int = 512

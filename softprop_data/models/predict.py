@@ -108,10 +108,13 @@ def predict(
     which: str = "best",
     overwrite: bool = False,
     progress: Callable[[int], None] | None = None,
+    allow_trained_frames: bool = False,
 ) -> PredictionSummary:
     """Write the submission of ``run_dir``'s network for ``part`` of the split to ``output``.
 
-    An existing ``output`` is refused unless ``overwrite``.
+    An existing ``output`` is refused unless ``overwrite``. ``allow_trained_frames`` lifts the refusal of a part
+    that holds trained frames, for a diagnosis of the training error only (benchmarks/diagnose.py); the command
+    never offers it, and the leaderboard scores a board's own test part, which such a submission does not hold.
     """
     run_dir, output = Path(run_dir), Path(output)
     inputs = [run_dir / name for name in (RUN_FILE, TRAINING_FRAMES_FILE, f"{which}.pt")]
@@ -121,7 +124,8 @@ def predict(
         problem = range_problem(value, option)
         if problem is not None:
             raise OptionError(f"--{option.replace('_', '-')} {problem}; see docs/models.md for the ranges")
-    refuse_trained_frames(run_dir, read_run(run_dir), split_path, part)
+    if not allow_trained_frames:
+        refuse_trained_frames(run_dir, read_run(run_dir), split_path, part)
     torch_device = pick_device(device)
     network, prototype, run = prepare_network(run_dir, points, torch_device, which)
     data = FrameDataset.from_split(

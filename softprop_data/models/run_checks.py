@@ -16,6 +16,7 @@ from typing import Any, NamedTuple
 
 from softprop_data.models.decoders import DECODERS
 from softprop_data.models.errors import CheckpointError
+from softprop_data.models.loss import SUPERVISIONS
 from softprop_data.models.network import TARGETS
 from softprop_data.models.prototypes import PROTOTYPES
 from softprop_data.records.dataset import NAME_PATTERN
@@ -128,6 +129,7 @@ def _check_model(model: Any, where: str) -> None:
     fields.flag("project")
     if "target" in fields.document:
         fields.text("target", choices=TARGETS)
+    _check_residual(fields)
     views = fields.get("views")
     if not isinstance(views, list) or range_problem(len(views), "views") is not None:
         raise fields.wrong("views", f"is {_shown(views)}, not a list of 1 to 64 view names")
@@ -139,6 +141,16 @@ def _check_model(model: Any, where: str) -> None:
         raise fields.wrong("channels", f"is {fields.get('channels')}, not 3 per internal camera")
     if not isinstance(model.get("extra", {}), dict):
         raise fields.wrong("extra", "is not an object")
+
+
+def _check_residual(fields: _Fields) -> None:
+    """The residual decoder offsets the body's rest surface: only a whole-body network on the body prototype."""
+    if fields.document["model"] != "residual":
+        return
+    if fields.document.get("target", "views") != "body":
+        raise fields.wrong("target", f"is {_shown(fields.document.get('target', 'views'))}, not body (model residual)")
+    if fields.document["prototype"] != "body":
+        raise fields.wrong("prototype", f"is {_shown(fields.document['prototype'])}, not body (model residual)")
 
 
 def _check_train(train: Any, where: str) -> None:
@@ -160,6 +172,8 @@ def _check_train(train: Any, where: str) -> None:
         fields.text("prototype", choices=PROTOTYPES)
     if "target" in present:
         fields.text("target", choices=TARGETS)
+    if "supervision" in present:  # run 1.3; absent: clouds
+        fields.text("supervision", choices=SUPERVISIONS)
     if "device" in present:
         fields.text("device")
     if fields.document.get("project") is not None:

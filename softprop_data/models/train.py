@@ -1,4 +1,5 @@
-"""Training the reference networks with the paper's multi-view Chamfer loss, by optimizer steps.
+"""Training the reference networks with the paper's multi-view Chamfer loss (or, for a whole-body
+network, the truth surface: ``supervision``), by optimizer steps.
 
 The paper's defaults: Adam, learning rate 1e-4, batch 16. ``TrainConfig.steps`` (or ``epochs``;
 20 epochs when neither is given, or on resume the run's own length) sets the length; the same
@@ -114,7 +115,9 @@ def _loaders(dataset_path: Path, split_path: Path, config: TrainConfig) -> tuple
         "image_size": config.image_size,
         "points_per_view": config.points,
         "seed": config.seed,
-        "geometry": config.target == "body",
+        "geometry": _placed(config),
+        "truth": config.supervision == "truth",
+        "clouds": config.supervision == "clouds",
     }
     train_set = FrameDataset.from_split(dataset_path, split_path, "train", **options)
     if len(train_set) == 0:
@@ -124,6 +127,11 @@ def _loaders(dataset_path: Path, split_path: Path, config: TrainConfig) -> tuple
     return train_set, (val_set if val_set is not None and len(val_set) > 0 else None)
 
 
+def _placed(config: TrainConfig) -> bool:
+    """Whether the loss places the prediction in the views: the whole body learning from their clouds."""
+    return config.target == "body" and config.supervision == "clouds"
+
+
 def _model_config(train_set: FrameDataset, config: TrainConfig) -> ModelConfig:
     return ModelConfig(
         model=config.model,
@@ -131,7 +139,7 @@ def _model_config(train_set: FrameDataset, config: TrainConfig) -> ModelConfig:
         channels=train_set.channels,
         latent=config.latent,
         image_size=config.image_size,
-        prototype=config.prototype,
+        prototype=str(config.prototype),
         project=bool(config.project),
         target=config.target,
     )
@@ -220,7 +228,7 @@ def _train(
     optimizer = torch.optim.Adam(network.parameters(), lr=config.learning_rate)
     state = restore_last(run_dir, network, optimizer) if stored is not None else {}
     body = state.get("body") or (_body_source(dataset_path) if config.prototype == "body" else {})
-    prototype = prototype_points(config.prototype, config.points, body).to(device)
+    prototype = prototype_points(str(config.prototype), config.points, body).to(device)
     run = stored if stored is not None else _fresh_run(dataset_path, split_path, train_set, config, network)
     if "training_identity" not in run:  # a run written before 1.2, resumed on its own split (check_resumable)
         run["training_identity"] = training_identity(read_manifest(split_path))
@@ -246,7 +254,9 @@ def _train(
         checkpoint_every=config.checkpoint_every or eval_every,
         deadline=None if config.budget_minutes is None else time.monotonic() + 60.0 * config.budget_minutes,
         progress=progress,
-        placer=Placer(train_set.view_cameras, train_set.center, train_set.scale) if config.target == "body" else None,
+        placer=Placer(train_set.view_cameras, train_set.center, train_set.scale) if _placed(config) else None,
+        supervision=config.supervision,
+        evaluate_first=config.model == "residual" and val_set is not None,
     )
     run["train"], run["parameters"] = config.to_dict(), _parameter_counts(network)
     val_part = None if val_set is None else "val"
