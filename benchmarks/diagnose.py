@@ -5,6 +5,8 @@ it (which network, which options) must not see the test sessions.
 
 - ``rest``: scored on a sample of the training frames and on val (it fits nothing: the two should agree, up to how
   the sessions differ).
+- ``linear``: on val (where it chose its features, components and ridge: optimistic), and on a sample of training
+  frames left out of its fit (parts cannot overlap), which tells within-session error, not the in-sample fit.
 - ``knn``: on training frames by leave-one-session-out (each training session predicted by a KNN fitted on the
   others: in-sample, every frame would copy itself and score the floor), and on val.
 - ``deepsoro`` (or any ``--network`` option set): a data-size curve, trained on the first 1, 2, 4 and 6 training
@@ -161,6 +163,16 @@ def baseline_rows(diagnosis: Diagnosis, sample: int) -> None:
     if not diagnosis.has(key):
         split = diagnosis.manifest("rest-train", (), train_sample(diagnosis, train.sessions, sample))
         diagnosis.add({**key, **_baseline(diagnosis, "rest", split, "test")})
+    key = {"method": "linear", "part": "val", "sessions": len(train.sessions)}
+    if not diagnosis.has(key):
+        split = diagnosis.manifest("linear-val", train.frame_uids, ())
+        diagnosis.add({**key, **_baseline(diagnosis, "linear", split, "val")})
+    key = {"method": "linear", "part": "train frames held out of the fit", "sessions": len(train.sessions)}
+    if not diagnosis.has(key):  # parts cannot overlap: the scored training frames are left out of its fit
+        sampled = train_sample(diagnosis, train.sessions, sample)
+        others = [uid for uid in train.frame_uids if uid not in set(sampled)]
+        split = diagnosis.manifest("linear-train", others, sampled)
+        diagnosis.add({**key, **_baseline(diagnosis, "linear", split, "test")})
     for held in train.sessions:  # knn's training error: each session predicted from the others
         key = {"method": "knn", "part": f"leave-out {held}", "sessions": len(train.sessions) - 1}
         if diagnosis.has(key):
