@@ -265,7 +265,8 @@ def test_a_run_trained_on_one_board_predicts_the_other_boards_test_part_but_neve
     train(boards.dataset, boards.splits["interp"], run_dir, TINY)
     run = json.loads((run_dir / "run.json").read_text())
     shared = boards.manifest("compose").training_identity
-    assert run["schema_version"] == "1.2.0" and run["training_identity"] == shared
+    since_identity = tuple(int(part) for part in run["schema_version"].split(".")) >= (1, 2, 0)  # run.json 1.2
+    assert since_identity and run["training_identity"] == shared
     output = tmp_path / "compose.h5"
     predict = ["predict", run_dir, boards.dataset, "--points", "8"]
     result = run_cli([*predict, "--split", boards.splits["compose"], "-o", output])
