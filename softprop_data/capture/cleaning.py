@@ -38,7 +38,7 @@ with its registered colour image (RGB-D), from the chroma key and the depth (``p
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 import cv2
 import numpy as np
@@ -57,6 +57,7 @@ __all__ = [
     "CleanedView",
     "CleaningOptions",
     "HsvRange",
+    "ImagePixels",
     "clean_view",
     "crop_mask",
     "downsample",
@@ -65,6 +66,7 @@ __all__ = [
     "pixel_classes",
 ]
 
+_COMPILED_EDGES = 4096  # pixels from which jump_edge_mask runs its compiled loop (the same mask either way)
 _QUERY_ENTRIES = 1 << 21  # neighbour distances per KD-tree query block (16 MiB of float64)
 
 BoolArray = npt.NDArray[np.bool_]
@@ -143,8 +145,11 @@ def crop_mask(
     return inside
 
 
-def jump_edge_mask(camera_z: FloatArray, jump_mm: float, relative: float = 0.0) -> BoolArray:
-    """(H, W) True on returns lying more than max(``jump_mm``, ``relative`` * z) behind one of their 8 neighbours.
+def jump_edge_mask(
+    camera_z: FloatArray, jump_mm: float, relative: float = 0.0, pixels: npt.NDArray[np.integer[Any]] | None = None
+) -> BoolArray:
+    """(H, W) True on returns lying more than max(``jump_mm``, ``relative`` * z) behind one of their 8 neighbours;
+    with ``pixels`` (flat indices), the mask at those pixels only (the same values).
 
     ``camera_z`` (H, W) mm, 0 or not finite where there is no return. Such a return is a mixed
     ("flying") pixel, on its way from a near surface to a far one, or the far surface's first
@@ -152,6 +157,14 @@ def jump_edge_mask(camera_z: FloatArray, jump_mm: float, relative: float = 0.0) 
     surface seen obliquely differ from their neighbours by far less than the threshold.
     """
     z = np.asarray(camera_z, dtype=np.float64)
+    if z.ndim == 2 and z.size >= _COMPILED_EDGES:
+        from softprop_data.capture.edge_kernel import jump_edges  # numba: imported on first use
+
+        where = np.arange(z.size) if pixels is None else np.asarray(pixels).reshape(-1)
+        found = jump_edges(np.ascontiguousarray(z), where.astype(np.int64), float(jump_mm), float(relative))
+        return np.asarray(found.reshape(z.shape) if pixels is None else found)
+    if pixels is not None:
+        return jump_edge_mask(z, jump_mm, relative).reshape(-1)[np.asarray(pixels).reshape(-1)]
     returns = np.isfinite(z) & (z > 0)
     near = np.where(returns, z, np.inf)
     padded = np.pad(near, 1, mode="constant", constant_values=np.inf)
@@ -175,12 +188,27 @@ def _neighbour_grid(points: FloatArray, k1: int) -> NeighbourGrid | None:
     return None if grid.crowded else grid
 
 
-def outlier_mask(points: FloatArray, neighbours: int = 20, std_ratio: float = 2.0) -> BoolArray:
+class ImagePixels(NamedTuple):
+    """Where each point of a cloud comes from (:func:`outlier_mask`): its pixel (``columns``, ``rows``) of an image
+    of ``shape`` (H, W), the point being the back-projection z * ((column - cx) / fx, (row - cy) / fy, 1) of its
+    depth z > 0 with ``camera`` (fx, cx, fy, cy); one point per pixel."""
+
+    columns: npt.NDArray[np.integer[Any]]
+    rows: npt.NDArray[np.integer[Any]]
+    shape: tuple[int, int]
+    camera: tuple[float, float, float, float]
+
+
+def outlier_mask(
+    points: FloatArray, neighbours: int = 20, std_ratio: float = 2.0, pixels: ImagePixels | None = None
+) -> BoolArray:
     """(N,) True on statistical outliers: mean distance to the k nearest others above mean + std_ratio * std.
 
     Mean and (sample) standard deviation are over the whole cloud. The point itself is not one of
     its neighbours: open3d's ``remove_statistical_outlier(nb_neighbors=k + 1, std_ratio)`` keeps the
-    same points, apart from exact duplicates (which it always drops).
+    same points, apart from exact duplicates (which it always drops). ``pixels``: the cloud is a depth image's
+    back-projection, whose nearest neighbours are searched among the points of nearby pixels first
+    (``pixel_knn_kernel.pixel_neighbours``): the same distances, so the same mask.
     """
     points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     k = min(neighbours, len(points) - 1)
@@ -188,6 +216,17 @@ def outlier_mask(points: FloatArray, neighbours: int = 20, std_ratio: float = 2.
         return np.zeros(len(points), dtype=bool)
     rows = max(1, _QUERY_ENTRIES // (k + 1))
     mean = np.empty(len(points), dtype=np.float64)
+    squared = None
+    if pixels is not None and np.isfinite(points).all():
+        from softprop_data.capture.pixel_knn_kernel import pixel_neighbours  # numba: imported on first use
+
+        squared = pixel_neighbours(points, pixels.columns, pixels.rows, pixels.shape, pixels.camera, k + 1)
+    if squared is not None:
+        for start in range(0, len(points), rows):
+            distances = np.sqrt(squared[start : start + rows])
+            mean[start : start + rows] = distances[:, 1:].mean(axis=1)
+        threshold = mean.mean() + std_ratio * mean.std(ddof=1)
+        return np.asarray(mean > threshold)
     grid = _neighbour_grid(points, k + 1)
     if grid is not None:
         for start in range(0, len(points), rows):  # in blocks: bounded memory, and Ctrl-C is seen between them

@@ -10,6 +10,10 @@ the current k-th. Cell bounds are widened by a tolerance far above rounding, so 
 Only plain IEEE operations (no ``fastmath``): the same bits on every CPU.
 
 The cell size (1.6 times the median k-th neighbour distance of a few sampled points) only sets the speed.
+
+A query's few dozen values are sorted by a network of minima and maxima (no branch for random distances to
+mispredict), which gives the same sorted values as any sort (:func:`sort_into`; also the pixel-window search of
+a depth image's cloud, :mod:`softprop_data.capture.pixel_knn_kernel`).
 Imported on first use (numba takes a moment to import); compiled once per machine and CPU, then cached.
 """
 
@@ -19,10 +23,11 @@ import math
 
 import numpy as np
 import numpy.typing as npt
+from numba import literal_unroll
 
 from softprop_data._numba import exact_jit
 
-__all__ = ["NeighbourGrid"]
+__all__ = ["NeighbourGrid", "sort_into"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -293,21 +298,9 @@ def _query(
                     if count >= k1:
                         break
                     guess = guess * 2.0 if guess > 0.0 else np.inf
-                if count > 4 * k1:
-                    _select(kept, count, k1)
-                    count = k1
-                for j in range(1, count):  # insertion sort
-                    value = kept[j]
-                    t = j
-                    while t > 0 and kept[t - 1] > value:
-                        kept[t] = kept[t - 1]
-                        t -= 1
-                    kept[t] = value
-                previous = kept[k1 - 1]
-                if previous <= margin * margin * (1.0 - _RELATIVE_TOLERANCE):
-                    for j in range(k1):
-                        out[row - first, j] = kept[j]
-                    done = True
+                sort_into(kept, count, k1, out, row - first)
+                previous = out[row - first, k1 - 1]
+                done = previous <= margin * margin * (1.0 - _RELATIVE_TOLERANCE)
             if not done:
                 _search(qx, qy, qz, c, k1, h, lo, dims, start, ordered, tol, best)
                 for j in range(k1):
@@ -344,3 +337,60 @@ class NeighbourGrid:
         out = np.empty((last - first, self.k1), dtype=np.float64)
         _query(first, last, self.k1, self.h, self.lo, self.dims, self.start, self.ordered, self.order, self.tol, out)
         return out
+
+
+def _merge_network(size: int) -> tuple[tuple[int, int], ...]:
+    """Batcher's odd-even merge sort for ``size`` (a power of two) values: its compare-exchange pairs, in order."""
+    pairs: list[tuple[int, int]] = []
+
+    def merge(low: int, high: int, step: int) -> None:
+        double = 2 * step
+        if double < high - low:
+            merge(low, high, double)
+            merge(low + step, high, double)
+            pairs.extend((i, i + step) for i in range(low + step, high - step, double))
+        else:
+            pairs.append((low, low + step))
+
+    def sort(low: int, high: int) -> None:
+        if high > low:
+            middle = low + (high - low) // 2
+            sort(low, middle)
+            sort(middle + 1, high)
+            merge(low, high, 1)
+
+    sort(0, size - 1)
+    return tuple(pairs)
+
+
+_NETWORK = _merge_network(32)  # 191 compare-exchanges: the few dozen values of a query, without branches
+
+
+@exact_jit
+def sort_into(kept: FloatArray, count: int, k1: int, out: FloatArray, row: int) -> None:
+    """The ``k1`` smallest of ``kept[:count]`` (count >= k1), ascending, into ``out[row]``: up to 32 values through
+    a sorting network of minima and maxima (padded with infinities; no branch for random distances to
+    mispredict), more by quickselect and an insertion sort. The same sorted values either way."""
+    if count <= 32 and kept.shape[0] >= 32:
+        for j in range(count, 32):
+            kept[j] = np.inf
+        for pair in literal_unroll(_NETWORK):
+            a = kept[pair[0]]
+            b = kept[pair[1]]
+            kept[pair[0]] = min(a, b)
+            kept[pair[1]] = max(a, b)
+        for j in range(k1):
+            out[row, j] = kept[j]
+        return
+    if count > 4 * k1:
+        _select(kept, count, k1)
+        count = k1
+    for j in range(1, count):  # insertion sort
+        value = kept[j]
+        t = j
+        while t > 0 and kept[t - 1] > value:
+            kept[t] = kept[t - 1]
+            t -= 1
+        kept[t] = value
+    for j in range(k1):
+        out[row, j] = kept[j]

@@ -140,6 +140,22 @@ class SoftBody(ABC):
 
 
 def limb_frame(axis: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The unit ``axis`` and two unit vectors across it (copies of one computation per axis: a limb's every
+    frame asks for the same)."""
+    axis = np.asarray(axis)
+    key = (axis.dtype.str, axis.shape, axis.tobytes())
+    if key not in _LIMB_FRAMES:
+        if len(_LIMB_FRAMES) > 256:
+            _LIMB_FRAMES.clear()
+        _LIMB_FRAMES[key] = _limb_frame(axis)
+    found = _LIMB_FRAMES[key]
+    return found[0].copy(), found[1].copy(), found[2].copy()
+
+
+_LIMB_FRAMES: dict[tuple[str, tuple[int, ...], bytes], tuple[FloatArray, FloatArray, FloatArray]] = {}
+
+
+def _limb_frame(axis: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     axis = axis / np.linalg.norm(axis)
     helper = np.array([0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
     first = np.cross(axis, helper)

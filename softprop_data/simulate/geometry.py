@@ -26,7 +26,9 @@ def rotate_about(points: FloatArray, axis: FloatArray, angles: FloatArray, centr
     relative = points - centre
     cosine, sine = np.cos(angles)[:, None], np.sin(angles)[:, None]
     along = (relative @ axis)[:, None] * axis
-    rotated = relative * cosine + np.cross(axis, relative) * sine + along * (1.0 - cosine)
+    x, y, z = relative[:, 0], relative[:, 1], relative[:, 2]  # np.cross(axis, relative), its operations
+    cross = np.stack([axis[1] * z - axis[2] * y, axis[2] * x - axis[0] * z, axis[0] * y - axis[1] * x], axis=1)
+    rotated = relative * cosine + cross * sine + along * (1.0 - cosine)
     return np.asarray(rotated + centre)
 
 

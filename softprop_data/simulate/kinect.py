@@ -71,42 +71,15 @@ def dot_rows(a: FloatArray, b: FloatArray) -> FloatArray:
     return np.asarray(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2])
 
 
-Vector = tuple[FloatArray, FloatArray, FloatArray]  # x, y, z components, each (n,) and contiguous
-
-
-def _components(rows: FloatArray) -> Vector:
-    return np.ascontiguousarray(rows[:, 0]), np.ascontiguousarray(rows[:, 1]), np.ascontiguousarray(rows[:, 2])
-
-
-def _gather(columns: Vector, index: npt.NDArray[Any]) -> Vector:
-    return columns[0][index], columns[1][index], columns[2][index]
-
-
-def _cross(a: Vector, b: Vector) -> Vector:
-    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
-
-
-def _dot(a: Vector, b: Vector) -> FloatArray:
-    return np.asarray(a[0] * b[0] + a[1] * b[1] + a[2] * b[2])
-
-
-def _minus(a: Vector, b: Vector) -> Vector:
-    return a[0] - b[0], a[1] - b[1], a[2] - b[2]
-
-
 def vertex_normals(mesh: TriangleMesh) -> FloatArray:
     """Unit vertex normals (area-weighted face normals, summed in a fixed order): plain operations, the
-    same bits on every CPU. Orientation follows the faces' winding."""
-    columns = _components(np.asarray(mesh.vertices, dtype=np.float64))
-    v0, v1, v2 = (_gather(columns, mesh.faces[:, k]) for k in range(3))
-    face = _cross(_minus(v1, v0), _minus(v2, v0))
-    count = len(mesh.vertices)
-    total = np.zeros((count, 3))
-    for k in range(3):  # bincount adds in index order: a fixed order of sums
-        for axis in range(3):
-            total[:, axis] += np.bincount(mesh.faces[:, k], weights=face[axis], minlength=count)
-    length = np.sqrt(dot_rows(total, total))
-    return np.asarray(total / np.where(length > 0.0, length, 1.0)[:, None])
+    same bits on every CPU. Orientation follows the faces' winding. One compiled loop
+    (``kinect_kernels.vertex_normals``): the operations, in their order, of the numpy code before it (each
+    face's cross product added to its corners' sums in face order, corner by corner, as ``np.bincount`` adds)."""
+    from softprop_data.simulate.kinect_kernels import vertex_normals as compiled  # numba: imported on first use
+
+    vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    return compiled(vertices, np.ascontiguousarray(mesh.faces, dtype=np.int64))
 
 
 def exact_hits(
@@ -131,7 +104,7 @@ def exact_hits(
     The arithmetic is one compiled loop over the rays (:mod:`softprop_data.simulate.kinect_kernels`): the same
     element-wise float64 operations, in the same order, as the numpy code before it, so the same bits.
     """
-    from softprop_data.simulate.kinect_kernels import moller_trumbore  # numba: imported on first use
+    from softprop_data.simulate.kinect_kernels import moller_trumbore_faces  # numba: imported on first use
 
     geometry = hits["geometry_ids"]
     primitive = hits["primitive_ids"].astype(np.int64)
@@ -149,8 +122,7 @@ def exact_hits(
         smooth = None
         if surface:
             smooth = vertex_normals(mesh) if normals is None else normals(index)
-        corners = mesh.faces[primitive[rays]]
-        parallel = moller_trumbore(rays, corners, mesh.vertices, smooth, rays_d, rays_o, out)
+        parallel = moller_trumbore_faces(rays, mesh.faces, primitive, mesh.vertices, smooth, rays_d, rays_o, out)
         geometry_out[rays[parallel]] = _MISS
     return {
         "t_hit": out.t,
@@ -183,10 +155,11 @@ def projector_shadow(
     """
     if len(points) == 0:
         return np.zeros(0, dtype=bool)
-    offsets = points - projector
-    lengths = np.sqrt(dot_rows(offsets, offsets))
-    directions = offsets / np.where(lengths > 0.0, lengths, 1.0)[:, None]
-    origins = np.broadcast_to(np.asarray(projector, dtype=np.float64), points.shape)
+    from softprop_data.simulate.kinect_kernels import towards  # numba: imported on first use
+
+    projector = np.ascontiguousarray(projector, dtype=np.float64).reshape(3)
+    lengths, directions = towards(np.ascontiguousarray(points, dtype=np.float64), projector)
+    origins = np.broadcast_to(projector, points.shape)
     hits = cast(origins, directions)
     other = np.flatnonzero((hits["geometry_ids"] != triangles[0]) | (hits["primitive_ids"] != triangles[1]))
     other = other[hits["geometry_ids"][other] != _MISS]

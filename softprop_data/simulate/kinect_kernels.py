@@ -1,5 +1,6 @@
-"""Compiled loops of the v2 Kinect (:mod:`softprop_data.simulate.kinect`): Moller-Trumbore, the flying-pixel
-jumps, the binomial filter's passes and the noise-to-depth arithmetic, one loop each.
+"""Compiled loops of the v2 Kinect (:mod:`softprop_data.simulate.kinect`): Moller-Trumbore, vertex normals, the
+projector's rays, the flying-pixel jumps, the binomial filter's passes and the noise-to-depth arithmetic, one loop
+each (the renderer's own: :mod:`softprop_data.simulate.render_kernels`).
 
 Each is the very float64 expressions of the element-wise numpy code it replaced, operation for operation
 and in the same order: additions, subtractions, multiplications, divisions, square roots and rounding to
@@ -22,7 +23,15 @@ import numpy.typing as npt
 
 from softprop_data._numba import exact_jit
 
-__all__ = ["binomial_pass", "flying_jumps", "moller_trumbore", "noisy_depth"]
+__all__ = [
+    "binomial_pass",
+    "flying_jumps",
+    "moller_trumbore",
+    "moller_trumbore_faces",
+    "noisy_depth",
+    "towards",
+    "vertex_normals",
+]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -31,7 +40,8 @@ BoolArray = npt.NDArray[np.bool_]
 @exact_jit
 def _moller_trumbore(
     rays: npt.NDArray[np.int64],
-    corners: npt.NDArray[np.int64],
+    faces: npt.NDArray[np.int64],
+    primitive: npt.NDArray[np.int64],
     vertices: FloatArray,
     normals: FloatArray,
     directions: FloatArray,
@@ -45,9 +55,10 @@ def _moller_trumbore(
     one_origin = origins.shape[0] == 1
     for r in range(rays.shape[0]):
         ray = rays[r]
-        a = corners[r, 0]
-        b = corners[r, 1]
-        c = corners[r, 2]
+        face = primitive[ray]
+        a = faces[face, 0]
+        b = faces[face, 1]
+        c = faces[face, 2]
         v0x = vertices[a, 0]
         v0y = vertices[a, 1]
         v0z = vertices[a, 2]
@@ -106,13 +117,32 @@ def moller_trumbore(
     against their triangles (``corners``, (n, 3) vertex indices): t always, uv and the smooth normal where
     ``normals`` (the vertex normals) are given. ``origins`` (N, 3), or (1, 3): one origin for every ray. Returns
     where a triangle is parallel to its ray (t left 0 there)."""
+    rays = np.ascontiguousarray(rays, dtype=np.int64)
+    primitive = np.zeros(len(directions), dtype=np.int64)
+    primitive[rays] = np.arange(len(rays))
+    return moller_trumbore_faces(rays, corners, primitive, vertices, normals, directions, origins, out)
+
+
+def moller_trumbore_faces(
+    rays: npt.NDArray[Any],
+    faces: npt.NDArray[Any],
+    primitive: npt.NDArray[Any],
+    vertices: npt.NDArray[Any],
+    normals: npt.NDArray[Any] | None,
+    directions: FloatArray,
+    origins: FloatArray,
+    out: tuple[npt.NDArray[Any], npt.NDArray[Any], npt.NDArray[Any]],
+) -> BoolArray:
+    """:func:`moller_trumbore` with each ray's triangle ``faces[primitive[ray]]`` (``primitive``: every ray's face,
+    as a cast reports it), read in the loop rather than gathered first."""
     parallel = np.zeros(len(rays), dtype=np.bool_)
     if len(rays) == 0:
         return parallel
     surface = normals is not None
     _moller_trumbore(
         np.ascontiguousarray(rays, dtype=np.int64),
-        np.ascontiguousarray(corners, dtype=np.int64),
+        np.ascontiguousarray(faces, dtype=np.int64),
+        np.ascontiguousarray(primitive, dtype=np.int64),
         np.ascontiguousarray(vertices, dtype=np.float64),
         np.ascontiguousarray(vertices if normals is None else normals, dtype=np.float64),
         directions,
@@ -162,17 +192,25 @@ def flying_jumps(z: FloatArray, hit: BoolArray, min_jump: float, relative_jump: 
 def binomial_pass(padded: FloatArray, weights: FloatArray, divisor: float, axis: int) -> FloatArray:
     """One axis of the binomial filter: sum over k of ``weights[k]`` * the window shifted by k (0.0 + the first,
     then in k's order), divided by ``divisor``; ``padded`` holds len(weights) - 1 extra rows (axis 0) or
-    columns (axis 1)."""
+    columns (axis 1). A row of sums at a time, tap by tap: each pixel's sum in k's order, many pixels at once."""
     taps = weights.shape[0]
     height = padded.shape[0] - (taps - 1 if axis == 0 else 0)
     width = padded.shape[1] - (taps - 1 if axis == 1 else 0)
     out = np.empty((height, width))
+    total = np.empty(width)
     for row in range(height):
         for column in range(width):
-            total = 0.0
-            for k in range(taps):
-                total += weights[k] * (padded[row + k, column] if axis == 0 else padded[row, column + k])
-            out[row, column] = total / divisor
+            total[column] = 0.0
+        for k in range(taps):
+            weight = weights[k]
+            if axis == 0:
+                for column in range(width):
+                    total[column] += weight * padded[row + k, column]
+            else:
+                for column in range(width):
+                    total[column] += weight * padded[row, column + k]
+        for column in range(width):
+            out[row, column] = total[column] / divisor
     return out
 
 
@@ -220,3 +258,60 @@ def noisy_depth(
         if ok:
             depth[i] = np.uint16(np.rint(z_quantised))
     return depth, valid
+
+
+@exact_jit
+def vertex_normals(vertices: FloatArray, faces: npt.NDArray[np.int64]) -> FloatArray:
+    """``kinect.vertex_normals``: each face's (v1 - v0) x (v2 - v0) added to its corners' sums, corner by corner
+    in face order (numpy's bincount per corner and axis: 0.0 + corner 0's sum + corner 1's + corner 2's), then
+    divided by the length sqrt((x * x + y * y) + z * z) (1 where 0)."""
+    count = vertices.shape[0]
+    sums = np.zeros((3, 3, count))
+    for f in range(faces.shape[0]):
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        e1x = vertices[b, 0] - vertices[a, 0]
+        e1y = vertices[b, 1] - vertices[a, 1]
+        e1z = vertices[b, 2] - vertices[a, 2]
+        e2x = vertices[c, 0] - vertices[a, 0]
+        e2y = vertices[c, 1] - vertices[a, 1]
+        e2z = vertices[c, 2] - vertices[a, 2]
+        fx = e1y * e2z - e1z * e2y
+        fy = e1z * e2x - e1x * e2z
+        fz = e1x * e2y - e1y * e2x
+        for k in range(3):
+            corner = faces[f, k]
+            sums[k, 0, corner] += fx
+            sums[k, 1, corner] += fy
+            sums[k, 2, corner] += fz
+    normals = np.empty((count, 3))
+    for i in range(count):
+        x = 0.0 + sums[0, 0, i] + sums[1, 0, i] + sums[2, 0, i]
+        y = 0.0 + sums[0, 1, i] + sums[1, 1, i] + sums[2, 1, i]
+        z = 0.0 + sums[0, 2, i] + sums[1, 2, i] + sums[2, 2, i]
+        length = math.sqrt(x * x + y * y + z * z)
+        if not length > 0.0:
+            length = 1.0
+        normals[i, 0] = x / length
+        normals[i, 1] = y / length
+        normals[i, 2] = z / length
+    return normals
+
+
+@exact_jit
+def towards(points: FloatArray, source: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Each point's distance from ``source`` and the unit direction to it (``kinect.projector_shadow``): offsets =
+    points - source, lengths = sqrt((x * x + y * y) + z * z), offsets / length (1 where not positive)."""
+    count = points.shape[0]
+    lengths = np.empty(count)
+    directions = np.empty((count, 3))
+    for i in range(count):
+        x = points[i, 0] - source[0]
+        y = points[i, 1] - source[1]
+        z = points[i, 2] - source[2]
+        length = math.sqrt(x * x + y * y + z * z)
+        lengths[i] = length
+        divisor = length if length > 0.0 else 1.0
+        directions[i, 0] = x / divisor
+        directions[i, 1] = y / divisor
+        directions[i, 2] = z / divisor
+    return lengths, directions

@@ -3,16 +3,17 @@
 Each session draws from its own random streams (programme, rendering noise), so a session rendered in
 another process is, frame for frame, the one rendered in this process. Workers are spawned (no
 inherited threads or open files), each with one OpenMP thread: the ray casts and k-d tree queries
-otherwise spin a second thread on the same two cores. A worker renders its sessions in turn and appends
+otherwise spin a second thread on the same two cores. Where sessions do not share out evenly between
+the CPUs, a few render alone in a process of their own (:func:`session_shares`), so that no CPU idles
+at the end. A worker renders its sessions in turn and appends
 each frame to a spool file of its own, one record at a time, which the parent reads as it grows and hands
-to the dataset writer. A record is raw bytes: a length, a JSON header, then ``numpy.save`` arrays, read
-back with ``allow_pickle=False``; nothing crosses a process boundary pickled but the worker's arguments
-(a configuration's JSON, ints and paths).
+to the dataset writer. A record is raw bytes: a length, a JSON header (each array's dtype and shape among
+it), then the arrays' bytes, read back with ``numpy.frombuffer`` (no object dtype); nothing crosses a process
+boundary pickled but the worker's arguments (a configuration's JSON, ints and paths).
 """
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import multiprocessing
@@ -28,8 +29,9 @@ import numpy as np
 import numpy.typing as npt
 
 from softprop_data.records.dataset import BodyPose, Frame, ViewCloud
+from softprop_data.simulate.motion import frame_counts
 
-__all__ = ["ParallelSessions", "decode_frame", "encode_frame", "usable_cpus"]
+__all__ = ["ParallelSessions", "decode_frame", "encode_frame", "session_shares", "usable_cpus"]
 
 _LENGTH = 8
 _DONE = 0
@@ -75,23 +77,30 @@ def encode_frame(frame: Frame) -> bytes:
         "clouds": clouds,
         "pose": pose,
         "truth": frame.truth is not None,
+        "arrays": [[array.dtype.str, list(array.shape)] for array in arrays],
     }
-    buffer = io.BytesIO()
     encoded = json.dumps(header).encode("utf-8")
-    buffer.write(len(encoded).to_bytes(_LENGTH, "little") + encoded)
-    for array in arrays:
-        np.save(buffer, array, allow_pickle=False)
-    return buffer.getvalue()
+    return b"".join([len(encoded).to_bytes(_LENGTH, "little"), encoded, *(array.tobytes() for array in arrays)])
 
 
 def decode_frame(payload: bytes) -> Frame:
     """The frame :func:`encode_frame` wrote."""
-    buffer = io.BytesIO(payload)
-    size = int.from_bytes(buffer.read(_LENGTH), "little")
-    header = json.loads(buffer.read(size).decode("utf-8"))
+    size = int.from_bytes(payload[:_LENGTH], "little")
+    header = json.loads(payload[_LENGTH : _LENGTH + size].decode("utf-8"))
+    data = bytearray(payload[_LENGTH + size :])  # writable arrays, as numpy.load gave
+    layout = iter(header["arrays"])
+    offset = 0
 
     def array() -> npt.NDArray[Any]:
-        return np.asarray(np.load(buffer, allow_pickle=False))
+        nonlocal offset
+        dtype_name, shape = next(layout)
+        dtype = np.dtype(dtype_name)
+        if dtype.hasobject:
+            raise ValueError(f"spool record: an array of {dtype} (objects are not read back)")
+        count = math.prod(int(extent) for extent in shape)
+        found: npt.NDArray[Any] = np.frombuffer(data, dtype=dtype, count=count, offset=offset).reshape(shape)
+        offset += count * dtype.itemsize
+        return found
 
     images = {name: array() for name in header["images"]}
     clouds = {view: ViewCloud(**{field: array() for field in present}) for view, present in header["clouds"].items()}
@@ -107,6 +116,8 @@ def decode_frame(payload: bytes) -> Frame:
             tags_seen=tuple(stored["tags_seen"]),
         )
     truth = array() if header["truth"] else None
+    if offset != len(data):
+        raise ValueError(f"spool record: {len(data) - offset} bytes after its arrays")
     return Frame(time_ns=int(header["time_ns"]), images=images, clouds=clouds, pose=pose, truth=truth)
 
 
@@ -169,17 +180,60 @@ class _Tail:
             self._handle = None
 
 
+STARTUP_FRAMES = 50.0
+"""What starting a worker process costs (imports, kernels, the rig), in frames of rendering: about 3 s."""
+
+
+def _makespan(loads: list[float], cpus: int) -> float:
+    """When the last of processes with these amounts of work ends, the CPUs shared out evenly between the running
+    ones (what the kernel's scheduler does with CPU-bound processes): they end in order of work."""
+    elapsed, done = 0.0, 0.0
+    for index, load in enumerate(sorted(loads)):
+        elapsed += (load - done) / min(1.0, cpus / (len(loads) - index))
+        done = load
+    return elapsed
+
+
+def session_shares(frames: list[int], workers: int) -> list[list[int]]:
+    """Which sessions (``frames``: each one's frame count) each worker process renders, in turn, on ``workers``
+    CPUs: round-robin over as many processes as CPUs, or, where that leaves CPUs idle at the end, one process
+    more for each of a few sessions that then render alone, so that the other processes end together.
+
+    Seven equal sessions on two CPUs: [[0], [1, 3, 5], [2, 4, 6]] (round-robin would leave one CPU idle while
+    the other renders the seventh session; the lone session's process shares both CPUs with the two others
+    instead, which the kernel's scheduler shares evenly). Chosen by when the last process would end
+    (:func:`_makespan`, each process's work its frames plus ``STARTUP_FRAMES``); small runs stay round-robin."""
+    sessions = len(frames)
+    cpus = max(1, min(workers, sessions))
+    order = list(range(sessions))
+    candidates = [[order[worker::cpus] for worker in range(cpus)]]
+    smallest = sorted(order, key=lambda index: (frames[index], index))
+    for alone in range(1, min(cpus, sessions - cpus + 1)):
+        for chosen in (order[:alone], sorted(smallest[:alone])):
+            rest = [index for index in order if index not in chosen]
+            candidates.append([[index] for index in chosen] + [rest[worker::cpus] for worker in range(cpus)])
+
+    def cost(shares: list[list[int]]) -> tuple[float, int]:
+        loads = [STARTUP_FRAMES + sum(frames[index] for index in share) for share in shares]
+        return _makespan(loads, cpus), len(shares)
+
+    return min(candidates, key=cost)
+
+
 class ParallelSessions:
     """``with ParallelSessions(config, truth, workers) as sessions: for frame in sessions.frames(i): ...``.
 
-    Sessions go round-robin to ``workers`` spawned processes; :meth:`frames` must be asked for in
-    session order. A worker's failure is re-raised here as a ``RuntimeError`` with its message;
+    Sessions go to spawned processes for ``workers`` CPUs (:func:`session_shares`); :meth:`frames` must be asked
+    for in session order. A worker's failure is re-raised here as a ``RuntimeError`` with its message;
     leaving the block stops every worker and removes the spools.
     """
 
     def __init__(self, config: Any, truth: bool, workers: int) -> None:
         self.config, self.truth = config, truth
         self.workers = max(1, min(workers, config.sessions))
+        frames = list(config.session_frames) or frame_counts(config.frames, config.sessions)
+        self.shares = session_shares(frames, self.workers)
+        self._worker_of = {index: worker for worker, share in enumerate(self.shares) for index in share}
         self._folder: tempfile.TemporaryDirectory[str] | None = None
         self._processes: list[Any] = []
 
@@ -190,8 +244,7 @@ class ParallelSessions:
         saved = os.environ.get("OMP_NUM_THREADS")
         os.environ["OMP_NUM_THREADS"] = "1"  # a spawned worker starts with this environment
         try:
-            for worker in range(self.workers):
-                sessions = list(range(worker, self.config.sessions, self.workers))
+            for sessions in self.shares:
                 arguments = (config_json, sessions, self.truth, self._folder.name)
                 process = context.Process(target=_render_sessions, args=arguments, daemon=True)
                 process.start()
@@ -226,7 +279,7 @@ class ParallelSessions:
         """Session ``index``'s frames, as its worker renders them."""
         from softprop_data.simulate.simulator import SimulationError
 
-        tail = _Tail(self.spool_path(index), self._processes[index % self.workers])
+        tail = _Tail(self.spool_path(index), self._processes[self._worker_of[index]])
         try:
             while True:
                 length = int.from_bytes(tail.read(_LENGTH), "little")

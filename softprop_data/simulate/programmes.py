@@ -27,6 +27,7 @@ __all__ = [
     "PROGRAMME_RULES",
     "ROLES",
     "TEST_ROLES",
+    "HermiteSpline",
     "Programme",
     "ProgrammeRules",
     "Role",
@@ -60,12 +61,51 @@ class SmoothProcess:
         values = values_rng.standard_normal((count, dims))
         slopes = np.zeros_like(values)  # Catmull-Rom: each piece depends on its two neighbours only
         slopes[1:-1] = (values[2:] - values[:-2]) / (times[2:] - times[:-2])[:, None]
-        from scipy.interpolate import CubicHermiteSpline  # 1.4 s of imports: only when a v2 session is simulated
-
-        self._spline = CubicHermiteSpline(times, values, slopes, axis=0)
+        self._spline = HermiteSpline(times, values, slopes)
 
     def __call__(self, time_s: float) -> FloatArray:
         return np.asarray(np.tanh(0.9 * self._spline(time_s)), dtype=np.float64)
+
+
+class HermiteSpline:
+    """scipy's ``CubicHermiteSpline(knots, values, slopes, axis=0)`` at one time, bit for bit: its piecewise
+    polynomial coefficients computed with the same numpy operations, then its ``PPoly`` evaluation (the piece
+    whose knot is the last at or before the time, the first or last piece beyond the ends, the last piece at the
+    last knot; the sum 0.0 + c3 + c2 s + c1 s^2 + c0 s^3 in that order, the powers of s = time - knot as
+    products). Without scipy: ``scipy.interpolate`` takes 1 to 2 s to import, in every simulation process."""
+
+    def __init__(self, knots: FloatArray, values: FloatArray, slopes: FloatArray) -> None:
+        self.knots = np.asarray(knots, dtype=np.float64)
+        values = np.asarray(values, dtype=np.float64)
+        slopes = np.asarray(slopes, dtype=np.float64)
+        gaps = np.diff(self.knots)
+        if len(self.knots) < 2 or not np.all(gaps > 0) or not np.all(np.isfinite(values)):
+            raise ValueError("knots must be strictly increasing, at least two, with finite values")
+        gaps = gaps.reshape(-1, 1)
+        secant = np.diff(values, axis=0) / gaps
+        cubic = (slopes[:-1] + slopes[1:] - 2 * secant) / gaps
+        self.coefficients = np.stack((cubic / gaps, (secant - slopes[:-1]) / gaps - cubic, slopes[:-1], values[:-1]))
+
+    def __call__(self, time_s: float) -> FloatArray:
+        knots = self.knots
+        x = float(time_s)
+        if x != x:
+            return np.full(self.coefficients.shape[2], np.nan)
+        if x >= knots[-1]:
+            piece = len(knots) - 2
+        elif x < knots[0]:
+            piece = 0
+        else:
+            piece = int(np.searchsorted(knots, x, side="right")) - 1
+        s = x - float(knots[piece])
+        c = self.coefficients[:, piece]
+        total = np.zeros(c.shape[1]) + c[3] * 1.0 * 1.0
+        power = 1.0 * s
+        total = total + c[2] * power * 1.0
+        power = power * s
+        total = total + c[1] * power * 1.0
+        power = power * s
+        return np.asarray(total + c[0] * power * 1.0)
 
 
 @dataclass(frozen=True)

@@ -181,6 +181,21 @@ class FrameScene:
     def cast(self, origins: FloatArray, directions: FloatArray) -> dict[str, npt.NDArray[Any]]:
         return _cast(self._scene, origins, directions)
 
+    def cast_view(
+        self,
+        origins: FloatArray,
+        directions: FloatArray,
+        intrinsics: FloatArray,
+        resolution: tuple[int, int],
+        pose: FloatArray,
+    ) -> dict[str, npt.NDArray[Any]]:
+        """The triangle each ray of a camera meets (``geometry_ids``, ``primitive_ids``: what :meth:`cast` returns),
+        casting only the rays that may meet more than the curtain (``render_exact.cast_view``); the rays are
+        :func:`camera_rays` of ``intrinsics``, ``resolution`` and ``pose``."""
+        from softprop_data.simulate.render_exact import cast_view
+
+        return cast_view(self, origins, directions, intrinsics, resolution, pose)
+
     def cast_inside(self, origins: FloatArray, directions: FloatArray) -> dict[str, npt.NDArray[Any]]:
         """Rays from inside the body: occluders pressing into it must not get in the way."""
         if self.occluder_geometry < 0:
@@ -215,14 +230,14 @@ def render_internal(
     hits = scene.cast_inside(origins, directions)
     if exact:
         hits = exact_hits(scene.meshes[:1], hits, origins, directions, normals=scene.normals)
+        from softprop_data.simulate.render_exact import exposed_inside
+
+        return exposed_inside(scene, colors, cameras, rng, light_range_mm, hits, directions, ray_z)
     hit = hits["geometry_ids"] == 0
     faces = scene.body.faces
     image = np.zeros((len(origins), 3))
     albedo = _interpolate(colors.astype(np.float64), faces, hits["primitive_ids"][hit], hits["primitive_uvs"][hit])
-    if exact:
-        facing = np.abs(dot_rows(hits["primitive_normals"][hit], directions[hit]))
-    else:
-        facing = np.abs(np.einsum("ij,ij->i", hits["primitive_normals"][hit], directions[hit]))
+    facing = np.abs(np.einsum("ij,ij->i", hits["primitive_normals"][hit], directions[hit]))
     distance = hits["t_hit"][hit]
     light = (0.35 + 0.65 * facing) / (1.0 + (distance / light_range_mm) ** 2) * ray_z[hit]
     image[hit] = albedo * light[:, None] * 1.6
@@ -368,10 +383,14 @@ def _render_external_v2(
     """The v2 capture: only Embree's hit triangles are used; every quantity is recomputed in float64
     and rounded (depth to mm, colour to uint8) from there, so the same seed gives the same capture on
     any CPU except where a ray passes exactly through a shared edge (docs/simulator.md)."""
+    from softprop_data.simulate.render_exact import shade_view
+    from softprop_data.simulate.render_kernels import hit_points  # numba: on first use
+
     width, height = resolution
     body_view = np.linalg.inv(scene.world_body) @ world_view
     origins, directions, ray_z = camera_rays(intrinsics, width, height, body_view)
-    hits = exact_hits(scene.meshes, scene.cast(origins, directions), origins, directions, normals=scene.normals)
+    found = scene.cast_view(origins, directions, intrinsics, resolution, body_view)
+    hits = exact_hits(scene.meshes, found, origins, directions, normals=scene.normals)
     geometry = hits["geometry_ids"].astype(np.int64)
     geometry[hits["geometry_ids"] == _MISS] = -1
     hit = geometry >= 0
@@ -380,16 +399,17 @@ def _render_external_v2(
 
     projector = transform_points(body_view, np.array([model.projector_offset_mm], dtype=np.float64))[0]
     lit = hit & _body_neighbourhood(geometry == 0, resolution) if cloud_only else hit
-    points = origins[lit] + directions[lit] * distance[lit, None]
+    directions = np.ascontiguousarray(directions, dtype=np.float64)
+    points = hit_points(np.ascontiguousarray(origins[0], dtype=np.float64), directions, distance, np.flatnonzero(lit))
     shadowed = np.zeros(len(geometry), dtype=bool)
     triangles = (hits["geometry_ids"][lit], hits["primitive_ids"][lit])
     shadowed[lit] = projector_shadow(scene.cast, scene.meshes, points, triangles, projector, model.shadow_tolerance_mm)
     depth, valid = kinect_depth(distance * ray_z, facing, hit, shadowed, resolution, rng, model)
 
     pixel_angle = 1.0 / float(intrinsics[0, 0])
-    color = _shade(
-        scene, outer_color, geometry, facing, origins, directions, distance, hits["primitive_ids"], pixel_angle
-    )
+    palette = np.array([[25.0, 25.0, 25.0], outer_color, CURTAIN_GREEN, GLOVE_BLUE], dtype=np.float64)
+    primitives = hits["primitive_ids"]
+    color = shade_view(scene, palette, geometry, facing, origins, directions, distance, primitives, pixel_angle)
     rays = (origins, directions)
     measured = (resolution, geometry, valid, depth, color, intrinsics, body_view, rng, max_points, with_classes)
     return _capture(scene, rays, *measured, curated=True)
@@ -430,8 +450,13 @@ def _capture(
     Body pixels without a point in the cloud (dropped so, or with no return: the projector's shadow, grazing
     angles, dropouts) are UNKNOWN: nothing was measured there, so nothing can be scored there."""
     width, height = resolution
-    color += rng.standard_normal((len(color), 1), dtype=np.float32) * np.float32(2.0)
-    color_image = np.clip(color, 0.0, 255.0, out=color).astype(np.uint8)
+    if curated:  # v2: compiled, numpy's float32 operations
+        from softprop_data.simulate.render_kernels import expose_view  # numba: on first use
+
+        color_image = expose_view(color, rng.standard_normal((len(color), 1), dtype=np.float32))
+    else:
+        color += rng.standard_normal((len(color), 1), dtype=np.float32) * np.float32(2.0)
+        color_image = np.clip(color, 0.0, 255.0, out=color).astype(np.uint8)
     seen = ((geometry == 0) | ((geometry == scene.tag_geometry) & (not curated))) & valid
     columns, rows = _pixel_grid(width, height)
     z = depth.astype(np.float64)[seen]  # back-projected only where the body was seen
@@ -446,7 +471,7 @@ def _capture(
     if curated:
         from softprop_data.simulate.curation import curated_pixels  # cv2 and the k-d tree: only for v2 views
 
-        visible = curated_pixels(depth.reshape(height, width), seen, camera_points)
+        visible = curated_pixels(depth.reshape(height, width), seen, camera_points, intrinsics)
         camera_points = camera_points[visible[seen]]
     points_body = transform_points(body_view, camera_points).astype(np.float32)
     point_colors = color_image[visible]

@@ -27,6 +27,14 @@ def _tag_texture(tag_id: int) -> npt.NDArray[np.float64]:
     return np.pad(marker.astype(np.float64) / 255.0, 1, constant_values=1.0)
 
 
+@functools.cache
+def _padded_texture(tag_id: int) -> npt.NDArray[np.float64]:
+    """The texture with one more white cell all round: white beyond the margin (read only)."""
+    texture = np.pad(_tag_texture(tag_id), 1, constant_values=1.0)
+    texture.setflags(write=False)
+    return texture
+
+
 def tag_meshes(tags: TagSpec) -> tuple[TriangleMesh, list[int], list[FloatArray]]:
     """One quad per tag (with its white margin), in the body frame; ids and T_body_tag in quad order."""
     half = tags.size_mm * 10.0 / 8.0 / 2.0
@@ -69,7 +77,7 @@ def tag_colors(
         footprint = np.clip(footprint_mm[selected] / cell_mm, 1e-3, 0.999)
         column, column_share = _box_weights((local[:, 0] / extent + 0.5) * 10.0, footprint)
         row, row_share = _box_weights((0.5 - local[:, 1] / extent) * 10.0, footprint)
-        texture = np.pad(_tag_texture(tag_id), 1, constant_values=1.0)  # white beyond the margin
+        texture = _padded_texture(tag_id)
         value = np.zeros(len(local))
         for dr, row_weight in ((0, row_share), (1, 1.0 - row_share)):
             for dc, column_weight in ((0, column_share), (1, 1.0 - column_share)):

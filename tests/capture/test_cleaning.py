@@ -9,6 +9,7 @@ import pytest
 from pykdtree.kdtree import KDTree
 
 from softprop_data._open3d import open3d
+from softprop_data.capture import cleaning
 from softprop_data.capture.cleaning import (
     ChromaKey,
     CleanedView,
@@ -368,3 +369,23 @@ def test_the_jump_edge_mask_keeps_the_near_edge_and_a_slanted_surface() -> None:
     step[:, 10] = 1100.0  # a mixed pixel between the two surfaces
     marked = jump_edge_mask(step, 12.0)
     assert marked[:, 10].all() and marked[:, 11].all() and not marked[:, :10].any() and not marked[:, 12:].any()
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_compiled_jump_edge_mask_of_a_depth_image_is_the_numpy_one(
+    seed: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rng = np.random.default_rng(seed)
+    z = rng.choice([0.0, 700.0, 705.0, 760.0, 1500.0], size=(120, 160)) + rng.normal(0.0, 3.0, (120, 160))
+    z[z < 100] = 0.0
+    z.reshape(-1)[rng.choice(z.size, 300, replace=False)] = rng.choice([np.nan, np.inf, -np.inf, -5.0, -0.0], 300)
+    compiled = jump_edge_mask(z, 12.0, 0.01)
+    zeroed = jump_edge_mask(z, 12.0)
+    pixels = rng.choice(z.size, 900, replace=False)
+    np.testing.assert_array_equal(jump_edge_mask(z, 12.0, 0.01, pixels=pixels), compiled.reshape(-1)[pixels])
+    monkeypatch.setattr(cleaning, "_COMPILED_EDGES", z.size + 1)  # the numpy code
+    with np.errstate(invalid="ignore"):  # 0 * inf where there is no return
+        np.testing.assert_array_equal(compiled, jump_edge_mask(z, 12.0, 0.01))
+        np.testing.assert_array_equal(zeroed, jump_edge_mask(z, 12.0))
+        np.testing.assert_array_equal(jump_edge_mask(z, 12.0, 0.01, pixels=pixels), compiled.reshape(-1)[pixels])
+    assert compiled.any() and compiled.dtype == np.bool_

@@ -1,13 +1,36 @@
-"""The compiled v2 Kinect loops give the bits of the element-wise numpy code they replaced."""
+"""The compiled v2 Kinect loops give the bits of the element-wise numpy code they replaced; a view's cast finds the
+triangles that casting every ray finds."""
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
+import pytest
 
-from softprop_data.simulate.kinect import KinectModel, _binomial_filter, _flying, kinect_depth
-from softprop_data.simulate.kinect_kernels import moller_trumbore
+from softprop_data.simulate import render
+from softprop_data.simulate.geometry import intrinsics_from_fov, look_at
+from softprop_data.simulate.kinect import (
+    KinectModel,
+    _binomial_filter,
+    _flying,
+    dot_rows,
+    exact_hits,
+    kinect_depth,
+    vertex_normals,
+)
+from softprop_data.simulate.kinect_kernels import moller_trumbore, towards
+from softprop_data.simulate.meshes import TriangleMesh, sphere
+from softprop_data.simulate.presets import PRESETS
+from softprop_data.simulate.render import FrameScene, _cast, camera_rays, render_internal
+from softprop_data.simulate.render_exact import shade_view
+from softprop_data.simulate.render_kernels import expose_view, hit_points
+from softprop_data.simulate.simulator import Simulation
+from softprop_data.simulate.tags import tag_colors
+
+_MISS = 4294967295
 
 
 def _numpy_moller_trumbore(v0, v1, v2, n0, n1, n2, d, o):  # type: ignore[no-untyped-def]
@@ -134,3 +157,189 @@ def test_the_kinect_noise_is_the_numpy_code_bit_for_bit() -> None:
     assert _binomial_filter(field, 0) is field
     flying = _flying(z_true.reshape(height, width), hit.reshape(height, width), KinectModel())
     assert flying.shape == (height, width)
+
+
+def _preset_scenes(name: str, times: tuple[float, ...]) -> tuple[Simulation, list[Any]]:
+    simulation = Simulation(PRESETS[name].config(0.02))
+    signals = simulation._signals(0)
+    return simulation, [simulation._scene(0, time_s, signals) for time_s in times]
+
+
+def _numpy_render_internal(scene, colors, cameras, rng, light_range_mm):  # type: ignore[no-untyped-def]
+    """render_internal(exact=True) before its shading and exposure were compiled."""
+    rays = [camera_rays(intrinsics, width, height, pose) for intrinsics, (width, height), pose in cameras]
+    origins = np.concatenate([ray[0] for ray in rays])
+    directions = np.concatenate([ray[1] for ray in rays])
+    ray_z = np.concatenate([ray[2] for ray in rays])
+    hits = exact_hits(scene.meshes[:1], scene.cast_inside(origins, directions), origins, directions)
+    hit = hits["geometry_ids"] == 0
+    faces = scene.body.faces
+    image = np.zeros((len(origins), 3))
+    corners = faces[hits["primitive_ids"][hit]]
+    uvs = hits["primitive_uvs"][hit]
+    u, v = uvs[:, 0:1].astype(np.float64), uvs[:, 1:2].astype(np.float64)
+    values = colors.astype(np.float64)
+    albedo = values[corners[:, 0]] * (1.0 - u - v) + values[corners[:, 1]] * u + values[corners[:, 2]] * v
+    facing = np.abs(dot_rows(hits["primitive_normals"][hit], directions[hit]))
+    distance = hits["t_hit"][hit]
+    light = (0.35 + 0.65 * facing) / (1.0 + (distance / light_range_mm) ** 2) * ray_z[hit]
+    image[hit] = albedo * light[:, None] * 1.6
+    images = []
+    start = 0
+    for _, (width, height), _ in cameras:
+        block = image[start : start + width * height] * rng.normal(1.0, 0.02)
+        shot = np.sqrt(np.maximum(block, 0.0) / 32.0)
+        block += rng.normal(0.0, 1.0, block.shape) * (1.0 + shot)
+        images.append(np.clip(block, 0.0, 255.0).astype(np.uint8).reshape(height, width, 3))
+        start += width * height
+    return images
+
+
+@pytest.mark.parametrize("preset", ["toy-v2", "balloon-v2"])
+def test_the_internal_cameras_shading_and_exposure_are_the_numpy_code_bit_for_bit(preset: str) -> None:
+    simulation, scenes = _preset_scenes(preset, (0.0, 1.3, 2.9))
+    light = simulation.body.size_mm
+    for scene in scenes:
+        poses = scene.cameras or tuple(camera.pose for camera in simulation.cameras)
+        specs = [
+            (camera.intrinsics, camera.resolution, pose) for camera, pose in zip(simulation.cameras, poses, strict=True)
+        ]
+        colors = simulation.body.inner_colors
+        found = render_internal(scene.frame, colors, specs, np.random.default_rng(4), light, exact=True)
+        expected = _numpy_render_internal(scene.frame, colors, specs, np.random.default_rng(4), light)
+        for image, wanted in zip(found, expected, strict=True):
+            assert image.dtype == np.uint8 and image.flags.c_contiguous
+            np.testing.assert_array_equal(image, wanted)
+
+
+def _same_triangles(scene: FrameScene, view: Any, body_view: npt.NDArray[np.float64]) -> int:
+    """cast_view against a cast of every ray: the same triangle for every ray; how many rays miss."""
+    origins, directions, _ = camera_rays(view[0], *view[1], body_view)
+    full = scene.cast(origins, directions)
+    found = scene.cast_view(origins, directions, view[0], view[1], body_view)
+    for key in ("geometry_ids", "primitive_ids"):
+        assert found[key].dtype == full[key].dtype
+        np.testing.assert_array_equal(found[key], full[key])
+    return int(np.count_nonzero(full["geometry_ids"] == _MISS))
+
+
+@pytest.mark.parametrize("preset", ["toy-v2", "balloon-v2", "finger-v2"])
+def test_a_views_cast_finds_the_triangles_that_casting_every_ray_finds(preset: str) -> None:
+    """cast_view casts only the rays that may meet more than the curtain and decides the rest itself."""
+    simulation, scenes = _preset_scenes(preset, (0.0, 0.7, 1.9, 3.1))
+    for scene in scenes:
+        for view in simulation.views:
+            body_view = np.linalg.inv(scene.frame.world_body) @ view.extrinsics
+            _same_triangles(scene.frame, (view.intrinsics, view.resolution), body_view)
+
+
+def test_a_views_cast_is_exact_where_rays_miss_cross_the_curtains_diagonal_or_start_behind_a_mesh(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    body = sphere(120.0, rings=12, segments=16)
+    half = 400.0
+    curtain = TriangleMesh(
+        np.array([[-half, -half, 900.0], [half, -half, 900.0], [half, half, 900.0], [-half, half, 900.0]]),
+        np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32),
+    )
+    scene = FrameScene(body, None, curtain, None, np.eye(4))
+    view = (intrinsics_from_fov(96, 72, 70.0), (96, 72))
+    away = look_at(np.array([0.0, 0.0, -700.0]), np.array([300.0, 200.0, 900.0]))  # part of the view misses
+    assert _same_triangles(scene, view, away) > 0
+    inside = look_at(np.array([0.0, 0.0, 0.0]), np.array([0.0, 10.0, 900.0]))  # the body around the camera
+    assert _same_triangles(scene, view, inside) == 0
+    cast = []
+    monkeypatch.setattr(render, "_cast", lambda bvh, o, d: cast.append(len(o)) or _cast(bvh, o, d))
+    for centre in (np.array([0.0, 0.0, -600.0]), np.array([-150.0, 260.0, -500.0])):
+        cast.clear()
+        _same_triangles(scene, view, look_at(centre, np.array([5.0, -3.0, 900.0])))
+        assert cast[0] == 96 * 72 and 0 < cast[1] < 96 * 72 / 2  # every ray, then the view's few
+
+
+def _numpy_vertex_normals(mesh: TriangleMesh) -> npt.NDArray[np.float64]:
+    """kinect.vertex_normals before its loop was compiled."""
+    columns = tuple(np.ascontiguousarray(np.asarray(mesh.vertices, dtype=np.float64)[:, a]) for a in range(3))
+    v0, v1, v2 = (tuple(column[mesh.faces[:, k]] for column in columns) for k in range(3))
+    a = (v1[0] - v0[0], v1[1] - v0[1], v1[2] - v0[2])
+    b = (v2[0] - v0[0], v2[1] - v0[1], v2[2] - v0[2])
+    face = (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+    count = len(mesh.vertices)
+    total = np.zeros((count, 3))
+    for k in range(3):
+        for axis in range(3):
+            total[:, axis] += np.bincount(mesh.faces[:, k], weights=face[axis], minlength=count)
+    length = np.sqrt(dot_rows(total, total))
+    return np.asarray(total / np.where(length > 0.0, length, 1.0)[:, None])
+
+
+def test_vertex_normals_are_the_numpy_code_bit_for_bit() -> None:
+    rng = np.random.default_rng(8)
+    _, scenes = _preset_scenes("toy-v2", (0.4,))
+    meshes = [*scenes[0].frame.meshes, sphere(40.0, rings=7, segments=9)]
+    loose = TriangleMesh(rng.normal(size=(60, 3)) * 50.0, rng.integers(0, 50, (90, 3)).astype(np.int32))
+    for mesh in [*meshes, loose]:  # the loose mesh: unused vertices (zero normals) and degenerate faces
+        np.testing.assert_array_equal(vertex_normals(mesh), _numpy_vertex_normals(mesh))
+
+
+def _numpy_shade(scene, outer_color, geometry, facing, origins, directions, distance, primitives, pixel_angle):  # type: ignore[no-untyped-def]
+    """render._shade before its v2 pixels were compiled."""
+    on_background = geometry == 1
+    color = np.full((len(geometry), 3), 25.0, dtype=np.float32)
+    color[geometry == 0] = outer_color
+    color[on_background] = render.CURTAIN_GREEN
+    if scene.occluder_geometry >= 0:
+        color[geometry == scene.occluder_geometry] = render.GLOVE_BLUE
+    on_tag = geometry == scene.tag_geometry
+    if scene.tags is not None and np.any(on_tag):
+        points = origins[on_tag] + directions[on_tag] * distance[on_tag, None]
+        footprint = distance[on_tag] * pixel_angle / np.maximum(facing[on_tag], 0.2)
+        color[on_tag] = tag_colors(
+            points, primitives[on_tag] // 2, footprint, scene.tags, scene.tag_ids, scene.tag_poses
+        )
+    light = np.where(on_background, np.float32(1.0), 0.45 + 0.55 * facing.astype(np.float32))
+    color *= light[:, None]
+    return color
+
+
+@pytest.mark.parametrize("preset", ["toy-v2", "balloon-v2", "finger-v2"])
+def test_a_views_shading_is_the_numpy_code_bit_for_bit(preset: str) -> None:
+    simulation, scenes = _preset_scenes(preset, (0.0, 1.1, 2.6))
+    view = simulation.views[0]
+    for scene in scenes:
+        frame = scene.frame
+        body_view = np.linalg.inv(frame.world_body) @ view.extrinsics
+        origins, directions, _ = camera_rays(view.intrinsics, *view.resolution, body_view)
+        hits = exact_hits(frame.meshes, frame.cast(origins, directions), origins, directions)
+        geometry = hits["geometry_ids"].astype(np.int64)
+        geometry[hits["geometry_ids"] == _MISS] = -1
+        geometry[::97] = -1  # a few misses
+        distance = np.where(geometry >= 0, hits["t_hit"], 0.0)
+        facing = np.abs(dot_rows(hits["primitive_normals"], directions))
+        outer = simulation.body.outer_color
+        palette = np.array([[25.0, 25.0, 25.0], outer, render.CURTAIN_GREEN, render.GLOVE_BLUE])
+        rays = (geometry, facing, origins, directions, distance, hits["primitive_ids"], 1.0 / view.intrinsics[0, 0])
+        found = shade_view(frame, palette, *rays)
+        expected = _numpy_shade(frame, outer, *rays)
+        assert found.dtype == np.float32
+        np.testing.assert_array_equal(found, expected)
+
+
+def test_the_shadow_rays_hit_points_and_view_colours_are_the_numpy_code_bit_for_bit() -> None:
+    rng = np.random.default_rng(12)
+    directions = rng.normal(size=(500, 3))
+    t = rng.uniform(0.0, 3000.0, 500)
+    rays = np.sort(rng.choice(500, 300, replace=False))
+    origin = rng.normal(size=3) * 100.0
+    points = hit_points(origin, directions, t, rays)
+    np.testing.assert_array_equal(points, np.broadcast_to(origin, (500, 3))[rays] + directions[rays] * t[rays, None])
+    projector = rng.normal(size=3) * 50.0
+    points[:3] = projector  # zero lengths
+    lengths, unit = towards(points, projector)
+    offsets = points - projector
+    expected = np.sqrt(dot_rows(offsets, offsets))
+    np.testing.assert_array_equal(lengths, expected)
+    np.testing.assert_array_equal(unit, offsets / np.where(expected > 0.0, expected, 1.0)[:, None])
+    color = (rng.uniform(-20.0, 280.0, (400, 3))).astype(np.float32)
+    noise = rng.standard_normal((400, 1), dtype=np.float32) * np.float32(30.0)
+    wanted = color + noise * np.float32(2.0)
+    np.testing.assert_array_equal(expose_view(color, noise), np.clip(wanted, 0.0, 255.0).astype(np.uint8))

@@ -17,7 +17,14 @@ from softprop_data.format.reader import open_dataset
 from softprop_data.simulate import SimulationConfig, SimulationError, simulate
 from softprop_data.simulate.bodies_v2 import BalloonV2, ToyV2
 from softprop_data.simulate.presets import PRESETS
-from softprop_data.simulate.programmes import CONTACT_KINDS, TOY_GROUPS, ZONES, SmoothProcess, draw_programme
+from softprop_data.simulate.programmes import (
+    CONTACT_KINDS,
+    TOY_GROUPS,
+    ZONES,
+    HermiteSpline,
+    SmoothProcess,
+    draw_programme,
+)
 from softprop_data.simulate.simulator import Simulation
 
 V2 = ("balloon-v2", "toy-v2", "finger-v2")
@@ -227,3 +234,21 @@ def test_a_v2_option_without_a_v2_preset_is_a_one_line_usage_error(
     assert result.output.startswith("error: --fixed-cameras is a v2 option") and message in result.output
     assert len(result.output.strip().splitlines()) == 1
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_the_hermite_spline_is_scipys_bit_for_bit_inside_at_the_knots_and_beyond_the_ends() -> None:
+    from scipy.interpolate import CubicHermiteSpline
+
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        count, dims, scale = int(rng.integers(2, 30)), int(rng.integers(1, 7)), float(rng.uniform(0.1, 5.0))
+        knots = np.cumsum(scale * rng.uniform(0.7, 1.3, count)) - 2.0 * scale
+        values = rng.standard_normal((count, dims))
+        slopes = rng.standard_normal((count, dims))
+        ours, scipys = HermiteSpline(knots, values, slopes), CubicHermiteSpline(knots, values, slopes, axis=0)
+        times = [*rng.uniform(knots[0] - 3.0, knots[-1] + 3.0, 60), *knots, np.nextafter(knots[-1], -np.inf)]
+        for time_s in [*times, *np.arange(0.0, 10.0, 1 / 30)]:
+            np.testing.assert_array_equal(ours(float(time_s)), scipys(float(time_s)))
+    assert np.isnan(HermiteSpline(knots, values, slopes)(float("nan"))).all()
+    with pytest.raises(ValueError, match="increasing"):
+        HermiteSpline(np.array([0.0, 0.0]), np.zeros((2, 1)), np.zeros((2, 1)))
