@@ -7,19 +7,27 @@ import numpy.typing as npt
 
 from softprop_data.format.reader import SoftPropDataset
 
-__all__ = ["THUMBNAIL", "camera_thumbnails", "thumbnail_features"]
+__all__ = ["THUMBNAIL", "camera_thumbnails", "thumbnail_features", "thumbnails_by_size"]
 
 THUMBNAIL = 14  # the paper's KNN baseline compares 14x14 images
 
 
 def camera_thumbnails(dataset: SoftPropDataset, index: int, size: int = THUMBNAIL) -> list[npt.NDArray[np.uint8]]:
     """Every camera's image of frame ``index`` area-averaged to ``size`` x ``size`` (size, size, 3), in camera order."""
+    return thumbnails_by_size(dataset, index, (size,))[size]
+
+
+def thumbnails_by_size(
+    dataset: SoftPropDataset, index: int, sizes: tuple[int, ...]
+) -> dict[int, list[npt.NDArray[np.uint8]]]:
+    """:func:`camera_thumbnails` at each of ``sizes``, the frame's images decoded once."""
     import cv2
 
-    return [
-        np.asarray(cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA))
-        for image in dataset.images(index).values()
-    ]
+    images = list(dataset.images(index).values())
+    return {
+        size: [np.asarray(cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA)) for image in images]
+        for size in sizes
+    }
 
 
 def thumbnail_features(dataset: SoftPropDataset, index: int) -> npt.NDArray[np.float32]:

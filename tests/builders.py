@@ -155,3 +155,15 @@ T_world_view = {IDENTITY_TOML}
 [views.depth.registration]
 method = "identity"
 {session_tables}"""
+
+
+def strip_view_masks(path: Path, view: str = "kinect0") -> None:
+    """Delete every session's stored mask of ``view`` (pixel classes and 1.0 visibility), in place."""
+    import h5py
+
+    with h5py.File(path, "r+") as file:
+        for session in file["sessions"]:
+            group = file[f"sessions/{session}/clouds/{view}"]
+            for name in ("visibility", "pixel_class"):
+                if name in group:
+                    del group[name]

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from softprop_data.features import camera_thumbnails
+from softprop_data.features import thumbnails_by_size
 from softprop_data.format.reader import SoftPropDataset
 
 __all__ = ["FEATURES", "FeatureScaler", "FeatureSpec", "fit_scaler", "frame_features"]
@@ -72,7 +72,7 @@ def frame_features(
     dataset: SoftPropDataset, index: int, specs: Sequence[FeatureSpec]
 ) -> dict[str, npt.NDArray[np.float32]]:
     """Frame ``index``'s unscaled features for each of ``specs`` (each thumbnail size computed once)."""
-    thumbnails = {size: camera_thumbnails(dataset, index, size) for size in sorted({spec.size for spec in specs})}
+    thumbnails = thumbnails_by_size(dataset, index, tuple(sorted({spec.size for spec in specs})))
     return {spec.name: _vector(thumbnails[spec.size], spec.standardise) for spec in specs}
 
 

@@ -27,7 +27,7 @@ from numba import literal_unroll
 
 from softprop_data._numba import exact_jit
 
-__all__ = ["NeighbourGrid", "sort_into"]
+__all__ = ["NeighbourGrid", "kept_within_guess", "sort_into"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -286,18 +286,7 @@ def _query(
                     dy = by[j] - qy
                     dz = bz[j] - qz
                     squared[j] = dx * dx + dy * dy + dz * dz
-                # keep what lies within a guess (the previous point's k-th, widened); if at least k1 do, the k1
-                # smallest are among them
-                guess = previous * 1.25
-                while True:
-                    count = 0
-                    for j in range(m):
-                        value = squared[j]
-                        kept[count] = value
-                        count += value <= guess
-                    if count >= k1:
-                        break
-                    guess = guess * 2.0 if guess > 0.0 else np.inf
+                count = kept_within_guess(squared, m, kept, k1, previous)
                 sort_into(kept, count, k1, out, row - first)
                 previous = out[row - first, k1 - 1]
                 done = previous <= margin * margin * (1.0 - _RELATIVE_TOLERANCE)
@@ -364,6 +353,22 @@ def _merge_network(size: int) -> tuple[tuple[int, int], ...]:
 
 
 _NETWORK = _merge_network(32)  # 191 compare-exchanges: the few dozen values of a query, without branches
+
+
+@exact_jit
+def kept_within_guess(squared: FloatArray, m: int, kept: FloatArray, k1: int, previous: float) -> int:
+    """Copy into ``kept`` the first ``m`` of ``squared`` that lie within a guess (the previous point's k-th squared
+    distance, widened by 1.25, doubled until at least ``k1`` do); their count. The k1 smallest are among them."""
+    guess = previous * 1.25
+    while True:
+        count = 0
+        for j in range(m):
+            value = squared[j]
+            kept[count] = value
+            count += value <= guess
+        if count >= k1:
+            return count
+        guess = guess * 2.0 if guess > 0.0 else np.inf
 
 
 @exact_jit

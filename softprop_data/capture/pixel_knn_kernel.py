@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from softprop_data._numba import exact_jit
-from softprop_data.capture.knn_kernel import sort_into
+from softprop_data.capture.knn_kernel import kept_within_guess, sort_into
 
 __all__ = ["pixel_neighbours"]
 
@@ -79,16 +79,7 @@ def _window_query(
             unsettled[left] = i
             left += 1
             continue
-        guess = previous * 1.25  # keep what lies within a guess; if at least k1 do, the k1 smallest are there
-        while True:
-            count = 0
-            for j in range(m):
-                value = squared[j]
-                kept[count] = value
-                count += value <= guess
-            if count >= k1:
-                break
-            guess = guess * 2.0 if guess > 0.0 else np.inf
+        count = kept_within_guess(squared, m, kept, k1, previous)
         sort_into(kept, count, k1, out, i)
         previous = out[i, k1 - 1]
         kth[i] = previous

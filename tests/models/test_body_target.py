@@ -11,6 +11,7 @@ import h5py
 import numpy as np
 import pytest
 import torch
+from builders import strip_view_masks
 from click.testing import CliRunner
 from scipy.spatial.distance import cdist
 
@@ -167,12 +168,7 @@ def test_a_frame_with_an_invalid_pose_is_refused_naming_it_before_anything_is_wr
 
 def test_a_view_stored_without_a_mask_is_refused_for_the_body_target(toy: dict[str, Any]) -> None:
     dataset = _copy(toy, "no-mask.h5")
-    with h5py.File(dataset, "r+") as file:
-        for session in file["sessions"]:
-            group = file[f"sessions/{session}/clouds/kinect0"]
-            for name in ("visibility", "pixel_class"):
-                if name in group:
-                    del group[name]
+    strip_view_masks(dataset)
     with pytest.raises(PlacementError, match=r"/sessions/s01/clouds/kinect0 stores no .* frame s01/000000 has a cloud"):
         train(dataset, toy["split"], toy["root"] / "no-mask-run", BODY)
 

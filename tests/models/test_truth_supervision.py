@@ -13,6 +13,7 @@ import h5py
 import numpy as np
 import pytest
 import torch
+from builders import strip_view_masks
 from click.testing import CliRunner
 from scipy.spatial.distance import cdist
 
@@ -108,12 +109,7 @@ def test_a_truth_run_records_its_supervision_and_selects_by_the_truth_loss_on_va
 
 def test_truth_supervision_needs_no_view_mask(balloon: dict[str, Any]) -> None:
     dataset = copy_of(balloon, "no-mask.h5")
-    with h5py.File(dataset, "r+") as file:
-        for session in file["sessions"]:
-            group = file[f"sessions/{session}/clouds/kinect0"]
-            for name in ("visibility", "pixel_class"):
-                if name in group:
-                    del group[name]
+    strip_view_masks(dataset)
     with pytest.raises(PlacementError, match="stores no pixel_class or visibility mask"):
         train(dataset, balloon["split"], balloon["root"] / "placed", replace(TRUTH, supervision="clouds", steps=1))
     run = train(dataset, balloon["split"], balloon["root"] / "unplaced", replace(TRUTH, steps=1))

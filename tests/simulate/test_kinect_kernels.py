@@ -28,7 +28,6 @@ from softprop_data.simulate.render import FrameScene, _cast, camera_rays, render
 from softprop_data.simulate.render_exact import shade_view
 from softprop_data.simulate.render_kernels import expose_view, hit_points
 from softprop_data.simulate.simulator import Simulation
-from softprop_data.simulate.tags import tag_colors
 
 _MISS = 4294967295
 
@@ -281,26 +280,6 @@ def test_vertex_normals_are_the_numpy_code_bit_for_bit() -> None:
         np.testing.assert_array_equal(vertex_normals(mesh), _numpy_vertex_normals(mesh))
 
 
-def _numpy_shade(scene, outer_color, geometry, facing, origins, directions, distance, primitives, pixel_angle):  # type: ignore[no-untyped-def]
-    """render._shade before its v2 pixels were compiled."""
-    on_background = geometry == 1
-    color = np.full((len(geometry), 3), 25.0, dtype=np.float32)
-    color[geometry == 0] = outer_color
-    color[on_background] = render.CURTAIN_GREEN
-    if scene.occluder_geometry >= 0:
-        color[geometry == scene.occluder_geometry] = render.GLOVE_BLUE
-    on_tag = geometry == scene.tag_geometry
-    if scene.tags is not None and np.any(on_tag):
-        points = origins[on_tag] + directions[on_tag] * distance[on_tag, None]
-        footprint = distance[on_tag] * pixel_angle / np.maximum(facing[on_tag], 0.2)
-        color[on_tag] = tag_colors(
-            points, primitives[on_tag] // 2, footprint, scene.tags, scene.tag_ids, scene.tag_poses
-        )
-    light = np.where(on_background, np.float32(1.0), 0.45 + 0.55 * facing.astype(np.float32))
-    color *= light[:, None]
-    return color
-
-
 @pytest.mark.parametrize("preset", ["toy-v2", "balloon-v2", "finger-v2"])
 def test_a_views_shading_is_the_numpy_code_bit_for_bit(preset: str) -> None:
     simulation, scenes = _preset_scenes(preset, (0.0, 1.1, 2.6))
@@ -319,7 +298,7 @@ def test_a_views_shading_is_the_numpy_code_bit_for_bit(preset: str) -> None:
         palette = np.array([[25.0, 25.0, 25.0], outer, render.CURTAIN_GREEN, render.GLOVE_BLUE])
         rays = (geometry, facing, origins, directions, distance, hits["primitive_ids"], 1.0 / view.intrinsics[0, 0])
         found = shade_view(frame, palette, *rays)
-        expected = _numpy_shade(frame, outer, *rays)
+        expected = render._shade(frame, outer, *rays)  # the numpy shading, which v1's views still take
         assert found.dtype == np.float32
         np.testing.assert_array_equal(found, expected)
 
