@@ -116,7 +116,8 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
     "--workers",
     type=click.IntRange(min=1),
     default=None,
-    help="hdf5: processes rendering sessions (the same bytes whatever the count)  [default: the usable CPUs]",
+    help="hdf5: CPUs to render sessions on, in worker processes (sometimes one process more, so that none "
+    "idles at the end; the same bytes whatever the count)  [default: the usable CPUs]",
 )
 @overwrite_option()
 @json_option("Print what was written as a JSON object.")
