@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import fcntl
 import json
 import os
 import sys
@@ -54,6 +55,9 @@ TRAIN_OPTIONS: dict[str, Any] = {
 NETWORKS: dict[str, dict[str, Any]] = {
     "deepsoro": {"model": "deepsoro", "prototype": "grid"},  # the paper's: a decoder per view, cloud supervision
     "deepsoro-body": {"model": "deepsoro", "prototype": "body", "target": "body"},
+    "deepsoro-body-truth": {"model": "deepsoro", "prototype": "body", "target": "body", "supervision": "truth"},
+    "residual-clouds": {"model": "residual", "target": "body"},
+    "residual-truth": {"model": "residual", "target": "body", "supervision": "truth"},
 }
 Row = dict[str, Any]
 
@@ -124,11 +128,15 @@ class Diagnosis:
         return any(all(row.get(name) == value for name, value in key.items()) for row in self.rows)
 
     def add(self, row: Row) -> None:
-        self.rows.append(row)
-        document = {"dataset": self.board.dataset_name, "board": self.board.name, "rows": self.rows}
+        """Appends ``row`` to the rows on disk, re-read under a lock: two diagnoses may share one ``--output``."""
         self.output.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_destination(self.output) as temporary:
-            temporary.write_text(json.dumps(document, indent=1) + "\n")
+        with open(self.output.with_name(self.output.name + ".lock"), "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            self.rows = json.loads(self.output.read_text())["rows"] if self.output.exists() else []
+            self.rows.append(row)
+            document = {"dataset": self.board.dataset_name, "board": self.board.name, "rows": self.rows}
+            with atomic_destination(self.output) as temporary:
+                temporary.write_text(json.dumps(document, indent=1) + "\n")
         print(json.dumps(row), flush=True)
 
     def manifest(self, name: str, train: Sequence[str], test: Sequence[str]) -> Path:
