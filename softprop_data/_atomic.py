@@ -4,7 +4,10 @@ Temporary siblings are named ``.<name>.<pid>.<token>.partial``. A process killed
 sibling behind; the next write to the same destination removes those whose process is gone. A full
 device (or a quota or file-size limit) becomes a ``StorageError`` naming the destination; an output
 that cannot be made where it was asked for (a file where its folder should be, a read-only folder)
-becomes an ``OutputError`` naming it, before any work when it can be seen in advance.
+becomes an ``OutputError`` naming it, before any work when it can be seen in advance. A folder is judged
+writable by its mode bits as well as by ``os.access``, so that root too keeps off a folder made read-only.
+An output path is resolved before anything is made (``resolved_output``), and ``OutputFolders`` removes the
+folders a failed command made for its outputs.
 """
 
 from __future__ import annotations
@@ -15,12 +18,14 @@ import os
 import re
 import secrets
 import shutil
+import stat
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from softprop_data.errors import OutputError, OutputExistsError, SameFileError, StorageError
 
 __all__ = [
+    "OutputFolders",
     "atomic_destination",
     "check_output_folder",
     "is_storage_failure",
@@ -28,8 +33,10 @@ __all__ = [
     "refuse_existing",
     "refuse_existing_file",
     "refuse_same_file",
+    "refuse_without_room",
     "remove_stale_siblings",
     "replace_into",
+    "resolved_output",
     "storage_errno",
     "storage_error",
     "temporary_sibling",
@@ -83,23 +90,120 @@ def refuse_same_file(output: Path, inputs: Iterable[Path | None], *, inside: boo
             raise SameFileError(f"{output} is also an input of this command ({source}); write the output elsewhere")
 
 
+def _writable(folder: Path) -> bool:
+    """Whether files may be made in ``folder``: its mode has a write bit and ``os.access`` agrees.
+
+    The mode bits are the owner's word: root, whom ``os.access`` always lets write, keeps off a folder of
+    mode 0555 too.
+    """
+    try:
+        mode = folder.stat().st_mode
+    except OSError:
+        return False
+    return bool(mode & 0o222) and os.access(folder, os.W_OK | os.X_OK)
+
+
+def _refuse_read_only_output(destination: Path) -> None:
+    """An output that is an existing folder without write bits is the user's: it is neither replaced nor filled."""
+    if destination.is_dir() and not _writable(destination):
+        mode = stat.S_IMODE(destination.stat().st_mode)
+        raise OutputError(
+            f"{destination} is a read-only folder (mode {mode:04o}); it is left as it is: "
+            "write the output elsewhere or make the folder writable (chmod u+w)"
+        )
+
+
 def check_output_folder(destination: Path) -> None:
     """Raise ``OutputError`` when ``destination`` cannot be made: an ancestor is a file, or is read-only.
 
     The nearest ancestor that exists must be a folder this process may write in (``mkdir`` makes
-    the rest). Nothing is created.
+    the rest), and a ``destination`` that is an existing folder must be writable too (it is replaced
+    or filled). Nothing is created.
     """
+    _refuse_read_only_output(destination)
     for folder in destination.parents:
         if not folder.exists() and not folder.is_symlink():
             continue
         if not folder.is_dir():
             raise OutputError(f"{destination}: {folder} is a file, not a folder; write the output elsewhere")
-        if not os.access(folder, os.W_OK | os.X_OK):
+        if not _writable(folder):
             raise OutputError(
                 f"{destination}: the folder {folder} is not writable (read-only or not yours); "
                 "write the output elsewhere or change the folder's permissions"
             )
         return
+
+
+def resolved_output(destination: Path) -> Path:
+    """``destination`` with its ``..`` resolved (links before them followed), before anything is made.
+
+    ``new/../f.png`` is ``f.png``: writing it makes no folder ``new``. A path without ``..`` is returned
+    as given; a relative one stays relative.
+    """
+    if ".." not in destination.parts:
+        return destination
+    resolved = os.path.realpath(destination)
+    return Path(resolved if destination.is_absolute() else os.path.relpath(resolved))
+
+
+class OutputFolders:
+    """The folders that a command's outputs need and that do not exist yet, to remove if the command fails.
+
+    ``add`` each output (resolved) before any work; after a failure ``remove_empty`` deletes those of them
+    that are empty, deepest first, so a failed command leaves no folder it made and nothing else.
+    """
+
+    def __init__(self) -> None:
+        self._missing: set[Path] = set()
+
+    def add(self, destination: Path) -> None:
+        absolute = Path(os.path.abspath(destination))
+        for folder in (absolute, *absolute.parents):
+            if folder.exists() or folder.is_symlink():
+                return
+            self._missing.add(folder)
+
+    def remove_empty(self) -> list[Path]:
+        removed = []
+        for folder in sorted(self._missing, key=lambda path: len(path.parts), reverse=True):
+            with contextlib.suppress(OSError):  # not empty, a file, or gone: not ours to remove
+                folder.rmdir()
+                removed.append(folder)
+        self._missing.clear()
+        return removed
+
+
+def _nearest_folder(destination: Path) -> Path:
+    for folder in Path(os.path.abspath(destination)).parents:
+        if folder.is_dir():
+            return folder
+    return Path(os.path.abspath(os.sep))
+
+
+def _size(count: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if count < 1024 or unit == "TiB":
+            return f"{count:.0f} {unit}" if unit == "B" else f"{count:.1f} {unit}"
+        count /= 1024
+    raise AssertionError("unreachable")
+
+
+def refuse_without_room(destination: Path, needed: int, advice: str) -> None:
+    """Raise ``StorageError`` when the device that will hold ``destination`` has less than ``needed`` bytes free.
+
+    ``needed`` is an estimate from the options, at the low end (an output that cannot fit is refused
+    before any work; one that might fit is left to the write-time checks). ``advice`` says how to ask for less.
+    """
+    folder = _nearest_folder(destination)
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError:  # not a file system that says: the write-time checks answer a full device
+        return
+    if needed > free:
+        raise StorageError(
+            f"{destination}: this output needs at least {_size(needed)} and {folder} has {_size(free)} free; "
+            f"free space, write elsewhere or {advice}"
+        )
 
 
 def output_error(destination: Path, error: OSError) -> OutputError:
@@ -201,8 +305,9 @@ def atomic_destination(destination: Path) -> Iterator[Path]:
 
     A write that fails on the device (full, quota, size limit) raises ``StorageError``; an output
     folder that is a file or read-only, or another ``OSError`` about the temporary or destination
-    path, raises ``OutputError``.
+    path, raises ``OutputError``. A ``destination`` with ``..`` is resolved first (``resolved_output``).
     """
+    destination = resolved_output(destination)
     check_output_folder(destination)
     try:
         destination.parent.mkdir(parents=True, exist_ok=True)

@@ -2,7 +2,8 @@
 
 Bad data (any ``SoftPropError``) prints one line and exits 1; bad usage (click's own usage errors,
 ``OutputExistsError`` and ``UsageError``) prints one line and exits 2, and so does a command that needs an
-optional extra that is not installed (torch, for train, predict, bench and ablate).
+optional extra that is not installed (torch, for train, predict, bench and ablate). A command that fails
+removes the folders it made for its outputs and left empty (``commands.checked.output_folders``).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from typing import Any, NoReturn
 import click
 
 from softprop_data import commands
+from softprop_data.commands.checked import output_folders
 from softprop_data.errors import OutputExistsError, SoftPropError, UsageError
 
 EXIT_BAD_DATA = 1
@@ -60,6 +62,14 @@ class _Group(click.Group):
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
+            return self._invoke_one_line(ctx)
+        except BaseException as error:
+            if _failed(error):
+                output_folders(ctx).remove_empty()
+            raise
+
+    def _invoke_one_line(self, ctx: click.Context) -> Any:
+        try:
             return super().invoke(ctx)
         except click.UsageError as error:
             _bad_usage(error)
@@ -78,6 +88,15 @@ class _Group(click.Group):
         except KeyboardInterrupt:
             click.echo("interrupted; nothing was written", err=True)
             sys.exit(130)
+
+
+def _failed(error: BaseException) -> bool:
+    """Whether ``error`` ends the command in failure (an exit with status 0 is a success)."""
+    if isinstance(error, SystemExit):
+        return error.code not in (0, None)
+    if isinstance(error, click.exceptions.Exit):
+        return error.exit_code != 0
+    return True
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})

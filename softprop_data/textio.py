@@ -5,6 +5,10 @@ nested a hundred thousand levels deep, or not UTF-8. ``read_text`` refuses what 
 file, reads at most ``limit`` bytes, and turns every ``OSError`` and decoding failure into one
 ``SoftPropError`` line naming the path. ``dumps_strict`` writes JSON that every parser accepts:
 ``NaN`` and the infinities become ``null``.
+
+JSON stored inside a file (a softprop session's ``metadata`` attribute, a mapping's metadata strings) is
+read and written strictly, RFC 8259 and nothing more: ``loads_strict_json`` refuses ``NaN``, ``Infinity``
+and numbers beyond float64, which Python's ``json`` would take; ``dumps_attribute_json`` refuses to write them.
 """
 
 from __future__ import annotations
@@ -27,9 +31,12 @@ else:  # pragma: no cover - Python 3.10
 
 __all__ = [
     "DEFAULT_LIMIT_BYTES",
+    "NotStrictJSONError",
+    "dumps_attribute_json",
     "dumps_strict",
     "load_json",
     "load_toml",
+    "loads_strict_json",
     "parse_json_text",
     "read_text",
     "to_strict_json",
@@ -121,3 +128,49 @@ def to_strict_json(value: Any) -> Any:
 def dumps_strict(value: Any, **options: Any) -> str:
     """``json.dumps`` that never writes ``NaN`` or ``Infinity`` (they become ``null``), so any parser reads it."""
     return json.dumps(to_strict_json(value), allow_nan=False, **options)
+
+
+class NotStrictJSONError(ValueError):
+    """Text that is not strict JSON; the message is a phrase to follow the text's name ("is not valid JSON (...)")."""
+
+
+def _refuse_constant(name: str) -> Any:
+    raise NotStrictJSONError(f"holds {name}, which is not JSON; store null or a finite number instead")
+
+
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise NotStrictJSONError(f"holds {text[:40]}, a number beyond float64's range; store a finite number instead")
+    return value
+
+
+def loads_strict_json(text: str) -> Any:
+    """Parse ``text`` as strict JSON: ``NaN``, ``Infinity``, ``-Infinity`` and numbers that overflow float64 are
+    refused (``NotStrictJSONError``, as is anything else that is not JSON), so what passes reads the same in
+    every JSON parser."""
+    try:
+        return json.loads(text, parse_constant=_refuse_constant, parse_float=_finite_float)
+    except NotStrictJSONError:
+        raise
+    except json.JSONDecodeError as failure:
+        raise NotStrictJSONError(f"is not valid JSON ({failure.msg} at character {failure.pos})") from None
+    except ValueError:  # an integer of more than 4300 digits
+        raise NotStrictJSONError("holds a number too long to read") from None
+    except RecursionError:
+        raise NotStrictJSONError("is JSON nested too deeply") from None
+
+
+def dumps_attribute_json(value: Any, *, where: str, error: ErrorFactory = SoftPropError) -> str:
+    """``value`` as strict JSON text (keys sorted), for storing inside a file; ``where`` names it in the one-line
+    ``error`` raised for a value JSON cannot hold (NaN, an infinity, a set, an object)."""
+    try:
+        return json.dumps(value, sort_keys=True, allow_nan=False)
+    except ValueError:
+        raise error(
+            f"{where} holds NaN or an infinity, which JSON cannot store; give null or a finite number"
+        ) from None
+    except (TypeError, RecursionError) as failure:
+        raise error(
+            f"{where} is not JSON-serialisable ({failure}); give strings, numbers, booleans, lists and dicts"
+        ) from None

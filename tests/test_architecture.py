@@ -1,4 +1,5 @@
-"""The house rules of docs/architecture.md, checked on the source: floors, private names, module sizes, writers.
+"""The house rules of docs/architecture.md, checked on the source: floors, private names, module sizes, writers,
+and no import circles between modules.
 
 Each package sits on a floor and may import only packages on lower floors (and a few named neighbours
 on its own floor), so data flows one way: source -> records -> writer -> file -> split -> model ->
@@ -23,6 +24,7 @@ FLOORS: dict[str, int] = {
     "_numba": 1,
     "textio": 1,
     "scheduler": 1,
+    "limits": 1,
     "metrics": 2,
     "records": 2,
     "lcmtypes": 2,
@@ -121,6 +123,101 @@ def test_no_module_imports_its_own_package_init() -> None:
         own = "softprop_data." + ".".join(relative.parts[:-1])
         imported = {module for module, _ in _imports(path)}
         assert own not in imported, f"{relative} imports its own package {own}"
+
+
+def _module_name(path: Path, package: Path) -> str:
+    parts = [package.name, *path.relative_to(package).with_suffix("").parts]
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def import_graph(package: Path) -> dict[str, set[str]]:
+    """Module -> the package's modules it imports, from the source: lazy imports and imports under
+    ``TYPE_CHECKING`` count as much as the others. ``from a.b import c`` is an arrow to module ``a.b.c`` where
+    there is one, else to ``a.b`` (its ``__init__``). The parent packages Python loads on the way are no arrows."""
+    files = {_module_name(path, package): path for path in package.rglob("*.py") if GENERATED not in path.parents}
+    graph: dict[str, set[str]] = {}
+    for name, path in files.items():
+        targets = set()
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                targets |= {
+                    f"{node.module}.{alias.name}" if f"{node.module}.{alias.name}" in files else node.module
+                    for alias in node.names
+                }
+            elif isinstance(node, ast.Import):
+                targets |= {alias.name for alias in node.names}
+        graph[name] = {target for target in targets if target in files and target != name}
+    return graph
+
+
+def import_circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """One circle per strongly connected group of modules, as ``[a, b, ..., a]`` (Tarjan's algorithm, iterative)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    circles = []
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        while work:
+            module, targets = work[-1]
+            target = next(targets, None)
+            if target is None:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[module])
+                if low[module] == index[module]:
+                    group = stack[stack.index(module) :]
+                    del stack[stack.index(module) :]
+                    if len(group) > 1:
+                        circles.append(_circle_through(graph, set(group)))
+            elif target not in index:
+                index[target] = low[target] = len(index)
+                stack.append(target)
+                work.append((target, iter(sorted(graph[target]))))
+            elif target in stack:
+                low[module] = min(low[module], index[target])
+    return circles
+
+
+def _circle_through(graph: dict[str, set[str]], group: set[str]) -> list[str]:
+    """A shortest circle from the group's first module back to itself, along arrows inside the group."""
+    start = min(group)
+    paths = {start: [start]}
+    frontier = [start]
+    while frontier:
+        module = frontier.pop(0)
+        for target in sorted(graph[module] & group):
+            if target == start:
+                return [*paths[module], start]
+            if target not in paths:
+                paths[target] = [*paths[module], target]
+                frontier.append(target)
+    raise AssertionError(f"no circle through {start} in {sorted(group)}")
+
+
+def test_no_modules_import_each_other_even_for_types_only() -> None:
+    circles = import_circles(import_graph(PACKAGE))
+    assert not circles, "import circles (give one side a callback or a Protocol): " + "; ".join(
+        " -> ".join(circle) for circle in circles
+    )
+
+
+def test_the_circle_check_finds_a_circle_made_only_of_type_imports(tmp_path: Path) -> None:
+    package = tmp_path / "pkg"
+    (package / "sub").mkdir(parents=True)
+    (package / "__init__.py").write_text("")
+    (package / "sub" / "__init__.py").write_text("")
+    (package / "first.py").write_text("from pkg.sub.second import B\n")
+    (package / "sub" / "second.py").write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg import third\n"
+    )
+    (package / "third.py").write_text("def f():\n    import pkg.first\n")
+    (package / "alone.py").write_text("from pkg.first import A\n")
+    assert import_circles(import_graph(package)) == [["pkg.first", "pkg.sub.second", "pkg.third", "pkg.first"]]
 
 
 @pytest.mark.parametrize("path", _modules(), ids=lambda path: str(path.relative_to(PACKAGE)))

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import json
 import re
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +15,7 @@ import tomli_w
 from softprop_data._atomic import atomic_destination
 from softprop_data.capture.mapping import CaptureMapping, Matrix, ProcessingMapping
 from softprop_data.errors import SchemaError
+from softprop_data.textio import dumps_attribute_json
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -52,7 +53,12 @@ def _processing_table(processing: ProcessingMapping) -> dict[str, Any]:
     )
 
 
-def _to_toml(mapping: CaptureMapping) -> dict[str, Any]:
+def _json_text(metadata: Mapping[str, Any], where: str, key: str) -> str:
+    """Metadata as the strict JSON string a mapping stores (and the dataset's attribute will hold)."""
+    return dumps_attribute_json(dict(metadata), where=f"{where}: key '{key}'", error=SchemaError)
+
+
+def _to_toml(mapping: CaptureMapping, where: str) -> dict[str, Any]:
     source = mapping.source
     body = mapping.body
     pose = body.pose
@@ -77,7 +83,7 @@ def _to_toml(mapping: CaptureMapping) -> dict[str, Any]:
                 "sha256": source.sha256,
                 "length_unit": source.length_unit,
                 "generator": source.generator,
-                "rig_metadata": json.dumps(dict(source.rig_metadata), sort_keys=True),
+                "rig_metadata": _json_text(source.rig_metadata, where, "source.rig_metadata"),
             }
         ),
         "sync": _without_none(
@@ -159,8 +165,10 @@ def _to_toml(mapping: CaptureMapping) -> dict[str, Any]:
                 "operator": session.operator,
                 "date": session.date,
                 "notes": session.notes,
-                "metadata": json.dumps(dict(session.metadata), sort_keys=True),
-                "capture_metadata": json.dumps(dict(session.capture_metadata), sort_keys=True),
+                "metadata": _json_text(session.metadata, where, f"sessions.{session.id}.metadata"),
+                "capture_metadata": _json_text(
+                    session.capture_metadata, where, f"sessions.{session.id}.capture_metadata"
+                ),
                 "message_counts": {name: int(count) for name, count in session.message_counts.items()},
             }
             for session in mapping.sessions
@@ -184,7 +192,7 @@ def _compact_arrays(text: str) -> str:
 def mapping_text(mapping: CaptureMapping, where: str = "mapping") -> str:
     """``mapping`` as the TOML text of a mapping file."""
     try:
-        document = _to_toml(mapping)
+        document = _to_toml(mapping, where)
         text = tomli_w.dumps(document)
     except (TypeError, ValueError) as error:
         raise SchemaError(f"{where}: cannot write the mapping ({error}); metadata must be JSON-serialisable") from error

@@ -5,7 +5,6 @@ Every getter raises a one-line ``SchemaError`` that names the file and the dotte
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path, PurePosixPath
 from typing import Any, cast
@@ -16,6 +15,7 @@ import numpy.typing as npt
 from softprop_data.capture.mapping import INT64_MAX, MAX_LENGTH_MM
 from softprop_data.errors import SchemaError
 from softprop_data.records.dataset import NAME_PATTERN
+from softprop_data.textio import NotStrictJSONError, loads_strict_json
 
 __all__ = ["REQUIRED", "TomlTable"]
 
@@ -136,11 +136,9 @@ class TomlTable:
     def json_object(self, key: str) -> dict[str, Any]:
         text = self.string(key, "{}")
         try:
-            value = json.loads(text)
-        except json.JSONDecodeError as error:
-            raise self.fail(key, f"is not valid JSON ({error.msg})") from None
-        except RecursionError:
-            raise self.fail(key, "is JSON nested too deeply to be metadata") from None
+            value = loads_strict_json(text)
+        except NotStrictJSONError as problem:
+            raise self.fail(key, str(problem)) from None
         if not isinstance(value, dict):
             raise self.fail(key, "must be a JSON object as a string")
         return value

@@ -10,6 +10,9 @@ from click.core import ParameterSource
 
 from softprop_data.commands.common import (
     INPUT_FILE,
+    OUTPUT_FOLDER,
+    capped,
+    capped_list,
     count_option,
     json_option,
     output_option,
@@ -18,7 +21,6 @@ from softprop_data.commands.common import (
     split_option,
 )
 from softprop_data.commands.model_options import (
-    int_list,
     model_device_option,
     model_option,
     train_config,
@@ -27,21 +29,21 @@ from softprop_data.commands.model_options import (
 
 __all__ = ["COMMANDS"]
 
-_FOLDER = click.Path(file_okay=False, path_type=Path)
-
 
 @click.command()
 @click.argument("dataset", type=INPUT_FILE)
 @split_option()
-@output_option("Folder.", _FOLDER)
+@output_option("Folder.", OUTPUT_FOLDER)
 @click.option("--image-res", "resolutions", default="16,32,64", show_default=True, help="Square sides to try.")
 @click.option("--latent", "latents", default="32,64,128,256,512", show_default=True, help="Latent sizes to try.")
 @model_option()
 @training_options
-@click.option("--steps", type=click.IntRange(min=1), help="Optimizer steps per setting, instead of --epochs.")
+@click.option("--steps", type=capped("steps"), help="Optimizer steps per setting, instead of --epochs.")
 @model_device_option()
 @part_option("The split part to score.")
-@count_option("--predict-points", default=10_000, help="Points per view decoded for scoring each setting.")
+@count_option(
+    "--predict-points", default=10_000, help="Points per view decoded for scoring each setting.", cap="points"
+)
 @json_option("Print the rows as JSON.")
 def ablate(
     dataset: Path,
@@ -60,21 +62,28 @@ def ablate(
     (minutes per run) stops on the clock instead, and is not reproducible.
     """
     from softprop_data.models.ablate import ablate as run_ablation
+    from softprop_data.models.interrupts import ablation_interrupted_line, interrupts_held
+    from softprop_data.models.train import TrainingInterrupted
 
     if click.get_current_context().get_parameter_source("epochs") is ParameterSource.DEFAULT:
         values["epochs"] = None  # 20 epochs, or --steps (both: refused, exit 2)
     base = train_config(**values)
-    rows = run_ablation(
-        dataset,
-        split_path,
-        output,
-        base,
-        resolutions=int_list(resolutions, "--image-res"),
-        latents=int_list(latents, "--latent"),
-        part=part,
-        points=predict_points,
-        progress=lambda label: click.echo(f"training {label}", err=True),
-    )
+    try:
+        rows = run_ablation(
+            dataset,
+            split_path,
+            output,
+            base,
+            resolutions=capped_list(resolutions, "--image-res", "image_side"),
+            latents=capped_list(latents, "--latent", "latent"),
+            part=part,
+            points=predict_points,
+            progress=lambda label: click.echo(f"training {label}", err=True),
+        )
+    except (TrainingInterrupted, KeyboardInterrupt):  # the run folders stay: say so, whole
+        with interrupts_held():
+            click.echo(ablation_interrupted_line(output), err=True)
+            click.get_current_context().exit(130)
     if as_json:
         print_json(rows)
         return

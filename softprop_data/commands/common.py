@@ -13,12 +13,18 @@ from typing import Any, TypeVar
 
 import click
 
+from softprop_data.commands.checked import capped, capped_list, output_path
+
 __all__ = [
     "DATA_FILE",
     "EXIT_BAD_DATA",
     "EXIT_BAD_USAGE",
     "INPUT_FILE",
     "NEW_FILE",
+    "OUTPUT_FILE",
+    "OUTPUT_FOLDER",
+    "capped",
+    "capped_list",
     "count_option",
     "device_option",
     "finite_float",
@@ -44,7 +50,11 @@ F = TypeVar("F", bound=Callable[..., Any])
 INPUT_FILE = click.Path(exists=True, dir_okay=False, path_type=Path)
 """An existing file (not a folder)."""
 NEW_FILE = click.Path(dir_okay=False, path_type=Path)
-"""A file path that may or may not exist yet (not a folder)."""
+"""A file path that may or may not exist yet (not a folder), that the command reads."""
+OUTPUT_FILE = output_path(dir_okay=False)
+"""A file the command writes: resolved and checked before any work (``commands.checked.output_path``)."""
+OUTPUT_FOLDER = output_path(file_okay=False)
+"""A folder the command writes (or replaces), checked the same way."""
 
 
 def json_option(help: str) -> Callable[[F], F]:
@@ -64,9 +74,9 @@ def image_encoding_option(help: str) -> Callable[[F], F]:
     )
 
 
-def workers_option(help: str, default: int = 2, minimum: int = 1) -> Callable[[F], F]:
-    """``--workers N``: threads or processes, whatever the command parallelises over."""
-    return click.option("--workers", type=click.IntRange(min=minimum), default=default, show_default=True, help=help)
+def workers_option(help: str, default: int = 2, cap: str = "workers") -> Callable[[F], F]:
+    """``--workers N``: threads or processes, whatever the command parallelises over (held to ``CAPS[cap]``)."""
+    return click.option("--workers", type=capped(cap), default=default, show_default=True, help=help)
 
 
 def split_option(help: str = "The split manifest (softprop-data split).", required: bool = True) -> Callable[[F], F]:
@@ -142,14 +152,18 @@ DATA_FILE = click.Path(dir_okay=False, path_type=Path)
 """A file that the library opens and checks itself: a missing one is bad data (exit 1), not bad usage."""
 
 
-def output_option(help: str, kind: click.Path | None = None) -> Callable[[F], F]:
-    """``-o/--output PATH`` (required): what the command writes; ``kind`` narrows the path (default: any path)."""
-    return click.option("-o", "--output", type=kind or click.Path(path_type=Path), required=True, help=help)
+def output_option(help: str, kind: click.ParamType[Any, Any] | None = None) -> Callable[[F], F]:
+    """``-o/--output PATH`` (required): what the command writes; ``kind`` narrows it (``OUTPUT_FILE``, ...).
+
+    Every output type is ``commands.checked.output_path``: checked before any work, its new folders removed
+    if the command fails.
+    """
+    return click.option("-o", "--output", type=kind or output_path(), required=True, help=help)
 
 
-def count_option(*names: str, default: int, help: str) -> Callable[[F], F]:
-    """``--NAME N``: how many of something, at least 1, with its default shown."""
-    return click.option(*names, type=click.IntRange(min=1), default=default, show_default=True, help=help)
+def count_option(*names: str, default: int, help: str, cap: str) -> Callable[[F], F]:
+    """``--NAME N``: how many of something, held to ``softprop_data.limits.CAPS[cap]``, with its default shown."""
+    return click.option(*names, type=capped(cap), default=default, show_default=True, help=help)
 
 
 def mapping_option(help: str) -> Callable[[F], F]:

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from softprop_data.commands.common import (
-    NEW_FILE,
+    OUTPUT_FILE,
     count_option,
     image_encoding_option,
     json_option,
@@ -25,7 +25,7 @@ __all__ = ["COMMANDS"]
 
 @click.command()
 @click.argument("sources", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
-@click.option("-o", "--output", type=NEW_FILE, help="The softprop dataset to write.")
+@click.option("-o", "--output", type=OUTPUT_FILE, help="The softprop dataset to write.")
 @mapping_option("Mapping file (default: mapping.toml in or beside the source).")
 @click.option(
     "--inspect",
@@ -172,10 +172,10 @@ def _inspect(source: Path, lcm_types: tuple[Path, ...], as_json: bool) -> None:
 
 @click.command()
 @click.argument("source", type=click.Path(exists=True, path_type=Path))
-@output_option("The mapping file to write, with the registered extrinsics.", NEW_FILE)
+@output_option("The mapping file to write, with the registered extrinsics.", OUTPUT_FILE)
 @mapping_option("Mapping with the initial guesses (default: mapping.toml in or beside SOURCE).")
 @click.option("--reference", help="The view the others are registered onto (default: the mapping's first).")
-@count_option("--frames", default=5, help="Depth frames of the target used per view.")
+@count_option("--frames", default=5, help="Depth frames of the target used per view.", cap="register_frames")
 @click.option(
     "--max-distance-mm",
     type=click.FloatRange(min=0.0, min_open=True),

@@ -10,7 +10,14 @@ from pathlib import Path
 
 import click
 
-from softprop_data.commands.common import DATA_FILE, EXIT_BAD_DATA, NEW_FILE, json_option, output_option, print_json
+from softprop_data.commands.common import (
+    DATA_FILE,
+    EXIT_BAD_DATA,
+    OUTPUT_FILE,
+    json_option,
+    output_option,
+    print_json,
+)
 
 __all__ = ["COMMANDS"]
 
@@ -54,7 +61,7 @@ def info(file: Path, as_json: bool) -> None:
 
 @click.command()
 @click.argument("file", type=DATA_FILE)
-@output_option("Where to write the migrated file (a new path).", NEW_FILE)
+@output_option("Where to write the migrated file (a new path).", OUTPUT_FILE)
 def migrate(file: Path, output: Path) -> None:
     """Rewrite FILE, made under an older schema version, in the current version.
 

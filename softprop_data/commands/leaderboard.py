@@ -9,6 +9,8 @@ import click
 from softprop_data.commands.common import (
     INPUT_FILE,
     NEW_FILE,
+    OUTPUT_FILE,
+    OUTPUT_FOLDER,
     json_option,
     overwrite_option,
     part_option,
@@ -27,6 +29,13 @@ _store_option = click.option(
     default=_STORE_DEFAULT,
     show_default=True,
     help="The SQLite store (relative to the current directory).",
+)
+_written_store_option = click.option(
+    "--store",
+    type=OUTPUT_FILE,
+    default=_STORE_DEFAULT,
+    show_default=True,
+    help="The SQLite store (relative to the current directory); made with its folder when missing.",
 )
 _metric_option = click.option(
     "--metric",
@@ -48,9 +57,12 @@ def leaderboard() -> None:
 @click.option("--authors", default="", help="Who made the method.")
 @click.option("--description", default="", help="One or two sentences about the method.")
 @click.option("--labels", type=INPUT_FILE, help="labels.h5 of a public DATASET (from export-public).")
+@click.option(
+    "--reference", is_flag=True, help="Mark the entry a reference row (the maintainers' baselines: knn, rest)."
+)
 @part_option("The split part to score.")
 @workers_option("Scoring threads.")
-@_store_option
+@_written_store_option
 @json_option("Print the stored entry as JSON.")
 def submit_command(
     dataset: Path,
@@ -60,12 +72,16 @@ def submit_command(
     authors: str,
     description: str,
     labels: Path | None,
+    reference: bool,
     part: str,
     workers: int,
     store: Path,
     as_json: bool,
 ) -> None:
-    """Score SUBMISSION again on DATASET's split and add it to the board (a results file is never proof)."""
+    """Score SUBMISSION again on DATASET's split and add it to the board (a results file is never proof).
+
+    The entry keeps its three worst test frames and its median one, downsampled, for the page's viewer.
+    """
     from softprop_data.leaderboard.ranking import default_metric, metric_value
     from softprop_data.leaderboard.submit import submit
 
@@ -83,6 +99,7 @@ def submit_command(
         part=part,
         workers=workers,
         progress=progress("score", None),
+        reference=reference,
     )
     entry = added.entry
     if as_json:
@@ -152,31 +169,35 @@ def _number(value: float | None) -> str:
 @click.option(
     "-o",
     "--output",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=OUTPUT_FOLDER,
     default=Path("leaderboard"),
     show_default=True,
-    help="Folder for README.md, index.html and entries/.",
+    help="Folder for README.md, index.html, entries/ and viewers/.",
 )
 @_metric_option
 @_store_option
-@overwrite_option("Replace README.md, index.html and entries/ even where render did not write them.")
+@overwrite_option("Replace README.md, index.html, entries/ and viewers/ even where render did not write them.")
 def render(output: Path, metric: str | None, store: Path, overwrite: bool) -> None:
-    """Write README.md, a self-contained index.html and one entries/*.json per entry (the store is only read).
+    """Write README.md, index.html, one entries/*.json per entry and its viewers/*.js (the store is only read).
 
-    OUTPUT's other files are left alone; a README.md, index.html or entries/ file that an earlier
-    render did not write is refused unless --overwrite.
+    OUTPUT's other files are left alone; a README.md, index.html, entries/ or viewers/ file that an
+    earlier render did not write is refused unless --overwrite. Open OUTPUT/index.html in a browser.
     """
     from softprop_data.leaderboard.render import write_board
-    from softprop_data.leaderboard.store import stored_entries
+    from softprop_data.leaderboard.store import older_store_note, stored_entries
 
+    note = older_store_note(store)
+    if note:
+        click.echo(f"warning: {note}", err=True)
     written = write_board(stored_entries(store), output, metric, overwrite=overwrite)
-    click.echo(f"{output}: README.md, index.html and {len(written) - 2} entries/*.json")
+    viewers = sum(path.parent.name == "viewers" for path in written)
+    click.echo(f"{output}: README.md, index.html, {len(written) - 2 - viewers} entries/*.json, {viewers} viewers/*.js")
 
 
 @leaderboard.command("import")
 @click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--replace", is_flag=True, help="Delete the store's entries first: it then holds exactly FOLDER's.")
-@_store_option
+@_written_store_option
 @json_option("Print the counts as JSON.")
 def import_command(folder: Path, replace: bool, store: Path, as_json: bool) -> None:
     """Rebuild the store from published entries/*.json (a maintainer's tool; submissions go through submit)."""
@@ -195,8 +216,8 @@ def import_command(folder: Path, replace: bool, store: Path, as_json: bool) -> N
 @click.command("export-public")
 @click.argument("dataset", type=INPUT_FILE)
 @split_option(help="The split manifest.")
-@click.option("-o", "--output", type=NEW_FILE, required=True, help="The public file to write.")
-@click.option("--labels-out", type=NEW_FILE, required=True, help="The labels file to write.")
+@click.option("-o", "--output", type=OUTPUT_FILE, required=True, help="The public file to write.")
+@click.option("--labels-out", type=OUTPUT_FILE, required=True, help="The labels file to write.")
 @part_option("The split part whose clouds are hidden.")
 @overwrite_option("Replace the outputs if they exist.")
 @json_option("Print what was written as JSON.")

@@ -7,24 +7,14 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
-from softprop_data.commands.common import count_option, device_option, seed_option, workers_option
+from softprop_data.commands.common import capped, count_option, device_option, seed_option, workers_option
 
 if TYPE_CHECKING:
     from softprop_data.models.train import TrainConfig
 
-__all__ = ["int_list", "model_device_option", "model_option", "train_config", "training_options"]
+__all__ = ["model_device_option", "model_option", "train_config", "training_options"]
 
 Command = TypeVar("Command", bound=Callable[..., Any])
-
-
-def int_list(value: str, option: str) -> list[int]:
-    try:
-        numbers = [int(part) for part in value.split(",") if part.strip()]
-    except ValueError:
-        raise click.BadParameter(f"{value!r} is not a comma-separated list of integers", param_hint=option) from None
-    if not numbers or min(numbers) < 1:
-        raise click.BadParameter(f"{value!r}: give positive integers, e.g. 16,32,64", param_hint=option)
-    return numbers
 
 
 def model_device_option() -> Callable[[Command], Command]:
@@ -44,19 +34,19 @@ def model_option() -> Callable[[Command], Command]:
 
 def training_options(function: Command) -> Command:
     options = [
-        count_option("--epochs", default=20, help="Epochs at most."),
+        count_option("--epochs", default=20, help="Epochs at most.", cap="epochs"),
         click.option(
             "--budget",
             "budget_minutes",
-            type=click.FloatRange(min=0, min_open=True),
+            type=capped("budget_minutes"),
             default=None,
             help="Stop after this many minutes (per run); not reproducible: stops on the clock.",
         ),
-        count_option("--batch-size", default=16, help="Frames per training step."),
+        count_option("--batch-size", default=16, help="Frames per training step.", cap="batch_size"),
         click.option(
             "--lr",
             "learning_rate",
-            type=click.FloatRange(min=0, min_open=True),
+            type=capped("learning_rate"),
             default=1e-4,
             show_default=True,
             help="Adam learning rate.",
@@ -66,6 +56,7 @@ def training_options(function: Command) -> Command:
             default=1024,
             help="Training points per view (prototype and ground-truth samples); with --target body, the whole "
             "body's prototype points and each view's ground-truth samples.",
+            cap="points",
         ),
         click.option(
             "--prototype",
@@ -91,7 +82,7 @@ def training_options(function: Command) -> Command:
             "noiseless truth surface (needs --target body and a dataset with truth).",
         ),
         seed_option("Seeds the weights, shuffling and point samples.", minimum=None),
-        workers_option("DataLoader workers.", default=0, minimum=0),
+        workers_option("DataLoader workers.", default=0, cap="loader_workers"),
     ]
     for option in reversed(options):
         function = option(function)

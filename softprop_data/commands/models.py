@@ -11,7 +11,10 @@ from click.core import ParameterSource
 
 from softprop_data.commands.common import (
     INPUT_FILE,
-    NEW_FILE,
+    OUTPUT_FILE,
+    OUTPUT_FOLDER,
+    capped,
+    capped_list,
     count_option,
     json_option,
     output_option,
@@ -22,7 +25,6 @@ from softprop_data.commands.common import (
     split_option,
 )
 from softprop_data.commands.model_options import (
-    int_list,
     model_device_option,
     model_option,
     train_config,
@@ -37,8 +39,7 @@ __all__ = ["COMMANDS"]
 Command = TypeVar("Command", bound=Callable[..., Any])
 
 _RUN = click.Path(exists=True, file_okay=False, path_type=Path)
-_FOLDER = click.Path(file_okay=False, path_type=Path)
-_STEPS = click.IntRange(min=1)
+_STEPS = capped("steps")
 
 
 def _loss_bar() -> Callable[[Progress], None]:
@@ -59,9 +60,9 @@ def _loss_bar() -> Callable[[Progress], None]:
 @click.argument("dataset", type=INPUT_FILE)
 @split_option()
 @model_option()
-@output_option("Run folder.", _FOLDER)
-@click.option("--image-res", type=click.IntRange(min=16), default=64, show_default=True, help="Square image side.")
-@count_option("--latent", default=512, help="Latent size K.")
+@output_option("Run folder.", OUTPUT_FOLDER)
+@click.option("--image-res", type=capped("image_side"), default=64, show_default=True, help="Square image side.")
+@count_option("--latent", default=512, help="Latent size K.", cap="latent")
 @training_options
 @click.option("--steps", type=_STEPS, help="Optimizer steps in all, instead of --epochs (same seed, same weights).")
 @click.option("--eval-every", type=_STEPS, help="Validate every N steps, and at the end  [default: once per epoch].")
@@ -75,6 +76,7 @@ def train(dataset: Path, split_path: Path, output: Path, resume: bool, as_json: 
     Give --steps or --epochs (20; on --resume the run's own), not both. Writes OUTPUT/run.json, last.pt,
     best.pt (lowest val loss, else train loss), curves.csv and curves.png. Ctrl-C saves last.pt, exits 130.
     """
+    from softprop_data.models.interrupts import interrupts_held, train_interrupted_line
     from softprop_data.models.train import TrainingInterrupted, summary_lines
     from softprop_data.models.train import train as train_run
 
@@ -82,14 +84,10 @@ def train(dataset: Path, split_path: Path, output: Path, resume: bool, as_json: 
         values["epochs"] = None  # 20 epochs, or --steps, or on --resume the run's own (both: refused, exit 2)
     try:
         run = train_run(dataset, split_path, output, train_config(**values), resume=resume, progress=_loss_bar())
-    except TrainingInterrupted as stopped:
-        click.echo(str(stopped), err=True)
-        click.get_current_context().exit(130)
-    except KeyboardInterrupt:  # a second Ctrl-C, or one before the loop's handler: the checkpoint on disk stands
-        kept = (output / "last.pt").is_file()
-        line = "the run folder keeps its last checkpoint; continue with --resume" if kept else "nothing was written"
-        click.echo(f"{output}: interrupted at once; {line}", err=True)
-        click.get_current_context().exit(130)
+    except (TrainingInterrupted, KeyboardInterrupt) as stopped:  # a second Ctrl-C may not cut the line short
+        with interrupts_held():
+            click.echo(train_interrupted_line(output, stopped), err=True)
+            click.get_current_context().exit(130)
     print_json(run) if as_json else click.echo("\n".join(summary_lines(run, output)))
 
 
@@ -97,10 +95,12 @@ def train(dataset: Path, split_path: Path, output: Path, resume: bool, as_json: 
 @click.argument("run", type=_RUN)
 @click.argument("dataset", type=INPUT_FILE)
 @split_option()
-@output_option("Submission.", NEW_FILE)
+@output_option("Submission.", OUTPUT_FILE)
 @part_option("The split part to predict.")
-@count_option("--points", default=10_000, help="Points per view (the whole body's, for a --target body run).")
-@count_option("--batch-size", default=16, help="Frames per forward pass.")
+@count_option(
+    "--points", default=10_000, help="Points per view (the whole body's, for a --target body run).", cap="points"
+)
+@count_option("--batch-size", default=16, help="Frames per forward pass.", cap="batch_size")
 @click.option(
     "--checkpoint",
     type=click.Choice(["best", "last"]),
@@ -159,13 +159,13 @@ def predict(
     help="Comma-separated point counts to time.",
 )
 @model_device_option()
-@click.option("--seconds", type=click.FloatRange(min=0.1), default=1.0, show_default=True, help="Timing per size.")
+@click.option("--seconds", type=capped("bench_seconds"), default=1.0, show_default=True, help="Timing per size.")
 @json_option("Print the rows and the memory figures as JSON.")
 def bench(run: Path, sizes: str, device: str, seconds: float, as_json: bool) -> None:
     """Time RUN's network at batch 1 like the paper's Table II: Hz against decoded points."""
     from softprop_data.models.bench import bench_run
 
-    report = bench_run(run, int_list(sizes, "--points"), device, min_seconds=seconds)
+    report = bench_run(run, capped_list(sizes, "--points", "points"), device, min_seconds=seconds)
     if as_json:
         print_json(report.to_dict())
         return

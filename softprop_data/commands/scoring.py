@@ -9,7 +9,9 @@ import click
 from softprop_data.commands.common import (
     DATA_FILE,
     INPUT_FILE,
-    NEW_FILE,
+    OUTPUT_FILE,
+    OUTPUT_FOLDER,
+    capped,
     json_option,
     overwrite_option,
     part_option,
@@ -42,7 +44,7 @@ _TABLE = [
 @click.option(
     "-o",
     "--output",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=OUTPUT_FOLDER,
     required=True,
     help="Folder for results.json, per_frame.csv and plots (new or empty).",
 )
@@ -105,11 +107,11 @@ def score(
 @click.argument("name", type=click.Choice(_BASELINES))
 @click.argument("dataset", type=INPUT_FILE)
 @split_option(help="The split: the baseline fits on its train part (linear chooses on its val part).")
-@click.option("-o", "--output", type=NEW_FILE, required=True, help="The submission to write.")
+@click.option("-o", "--output", type=OUTPUT_FILE, required=True, help="The submission to write.")
 @part_option("The split part to predict.")
 @click.option(
     "--dims",
-    type=click.IntRange(min=1),
+    type=capped("dims"),
     default=512,
     show_default=True,
     help="knn: PCA components (capped by the training size).",

@@ -8,6 +8,8 @@ from typing import Any
 import click
 
 from softprop_data.commands.common import (
+    OUTPUT_FOLDER,
+    capped,
     count_option,
     given_options,
     image_encoding_option,
@@ -18,20 +20,21 @@ from softprop_data.commands.common import (
     progress,
     seed_option,
 )
+from softprop_data.limits import cap_problem
 from softprop_data.simulate.presets import PRESETS
 from softprop_data.simulate.run import FORMATS
-from softprop_data.simulate.simulator import DEFAULT_IMAGE_SIZE, MIN_DEPTH_SIZE, MIN_IMAGE_SIZE
+from softprop_data.simulate.simulator import DEFAULT_IMAGE_SIZE
 
 __all__ = ["COMMANDS"]
 
 
 class _Size(click.ParamType):  # type: ignore[type-arg]
-    """WIDTHxHEIGHT in pixels, each at least ``minimum``."""
+    """WIDTHxHEIGHT in pixels, each side held to ``CAPS[cap]``."""
 
     name = "WxH"
 
-    def __init__(self, minimum: int) -> None:
-        self.minimum = minimum
+    def __init__(self, cap: str) -> None:
+        self.cap = cap
 
     def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> tuple[int, int]:
         if isinstance(value, tuple):
@@ -40,8 +43,10 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
         if len(parts) != 2 or not all(part.isdigit() for part in parts):
             self.fail(f"{value!r} is not WIDTHxHEIGHT, e.g. 320x240", param, ctx)
         width, height = int(parts[0]), int(parts[1])
-        if min(width, height) < self.minimum:
-            self.fail(f"{value} is too small to render; use at least {self.minimum}x{self.minimum}", param, ctx)
+        for side, number in (("width", width), ("height", height)):
+            problem = cap_problem(number, self.cap)
+            if problem is not None:
+                self.fail(f"{value}: the {side} {problem} (docs/reliability.md lists every cap)", param, ctx)
         return width, height
 
 
@@ -60,8 +65,8 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
     show_default=True,
     help="With --preset: the share of each session's frames, for a small version of the same set.",
 )
-@count_option("--frames", default=400, help="Frames over all sessions.")
-@count_option("--sessions", default=4, help="Recording sessions, one operator each.")
+@count_option("--frames", default=400, help="Frames over all sessions.", cap="frames")
+@count_option("--sessions", default=4, help="Recording sessions, one operator each.", cap="sessions")
 @seed_option("Same seed, same data.")
 @click.option(
     "--format",
@@ -82,14 +87,14 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
 )
 @click.option(
     "--image-size",
-    type=click.IntRange(min=MIN_IMAGE_SIZE),
+    type=capped("internal_image_side"),
     default=DEFAULT_IMAGE_SIZE,
     show_default=True,
     help="Internal camera images are SIZE x SIZE.",
 )
 @click.option(
     "--depth-size",
-    type=_Size(MIN_DEPTH_SIZE),
+    type=_Size("depth_side"),
     default="320x240",
     show_default=True,
     help="Depth (and registered colour) image size.",
@@ -114,7 +119,7 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
 )
 @click.option(
     "--workers",
-    type=click.IntRange(min=1),
+    type=capped("workers"),
     default=None,
     help="hdf5: CPUs to render sessions on, in worker processes (sometimes one process more, so that none "
     "idles at the end; the same bytes whatever the count)  [default: the usable CPUs]",
@@ -200,7 +205,7 @@ def simulate(
 @click.option(
     "-o",
     "--output",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=OUTPUT_FOLDER,
     default=Path("demo"),
     show_default=True,
     help="Folder for everything the demo writes.",

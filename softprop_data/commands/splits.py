@@ -10,6 +10,8 @@ import click
 
 from softprop_data.commands.common import (
     NEW_FILE,
+    OUTPUT_FILE,
+    capped,
     finite_float,
     given_options,
     json_option,
@@ -76,12 +78,12 @@ def _ratio(ctx: click.Context, param: click.Parameter, value: str) -> tuple[floa
 @click.option("--val-sessions", multiple=True, help="session: these sessions are the val part (repeatable).")
 @click.option(
     "--fold",
-    type=click.IntRange(min=0),
+    type=capped("fold"),
     default=0,
     show_default=True,
     help="session/kfold: which fold is the test part.",
 )
-@click.option("--folds", type=click.IntRange(min=2), default=5, show_default=True, help="kfold: how many folds.")
+@click.option("--folds", type=capped("folds"), default=5, show_default=True, help="kfold: how many folds.")
 @click.option(
     "--by", "by", default="deformation", show_default=True, help="stratified: the session attribute to stratify by."
 )
@@ -110,7 +112,7 @@ def _ratio(ctx: click.Context, param: click.Parameter, value: str) -> tuple[floa
     type=click.Choice(list(BOARDS)),
     help="With a v3 --preset: which of its two boards' manifests to write (both share the train and val parts).",
 )
-@click.option("-o", "--output", type=NEW_FILE, help="The manifest to write.")
+@click.option("-o", "--output", type=OUTPUT_FILE, help="The manifest to write.")
 @overwrite_option()
 @json_option("Print the manifest summary as JSON.")
 def split(

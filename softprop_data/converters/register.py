@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from softprop_data._atomic import refuse_existing_file
+from softprop_data._atomic import check_output_folder, refuse_existing_file, resolved_output
 from softprop_data.capture.cleaning import crop_mask
 from softprop_data.capture.depth import check_depth_size, depth_to_points
 from softprop_data.capture.mapping import CaptureMapping, ViewMapping
@@ -79,8 +79,9 @@ def register_extrinsics(
     An existing ``output`` is refused (``OutputExistsError``) unless ``overwrite``; the mapping read, or
     another input, is refused even then (``SameFileError``): the registered mapping is a new file.
     """
+    destination = resolved_output(Path(output))
+    check_output_folder(destination)  # a file where its folder should be, a read-only folder: before any reading
     plan = plan_conversion([Path(source)], None if mapping_path is None else Path(mapping_path))
-    destination = Path(output)
     refuse_own_inputs(destination, [Path(source)], plan)
     refuse_existing_file(destination, overwrite)
     mapping = plan.mapping
@@ -114,7 +115,6 @@ def register_extrinsics(
         )
         for view in mapping.views
     )
-    destination.parent.mkdir(parents=True, exist_ok=True)
     moved = _relocated(mapping, plan.folder, destination.parent)
     write_mapping(destination, dataclasses.replace(moved, views=views))
     return found

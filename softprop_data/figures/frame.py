@@ -12,6 +12,7 @@ title says which.
 from __future__ import annotations
 
 import os
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -31,6 +32,8 @@ ErrorPanel = Literal["reprojected", "3d", "none"]
 _SHOWN_POINTS = 5000  # mplot3d draws every marker; more than this only slows the figure down
 _BACKGROUND = (0.86, 0.86, 0.86)
 _FILL_RADIUS_PX = 3.0  # without a visibility mask, fill pixels this close to a projected point
+_IMAGES_PER_ROW = 6  # the v2 toy's six cameras in one row; more go on further rows
+_TITLE_CHARACTERS = 150  # about what one row of titles holds at 10 pt across the 15 in figure
 
 
 @dataclass(frozen=True)
@@ -187,10 +190,21 @@ def _transform(matrix: FloatArray, points: npt.ArrayLike) -> FloatArray:
 
 
 def _draw_images(panel: SubFigure, images: dict[str, npt.NDArray[np.uint8]]) -> None:
-    axes = panel.subplots(1, max(len(images), 1), squeeze=False)[0]
-    for axis, (camera, pixels) in zip(axes, images.items(), strict=True):
+    """One axis per internal camera, at most ``_IMAGES_PER_ROW`` to a row, each titled with its name (wrapped to
+    the axis' width) over its size, so that the titles of a body's six cameras do not run into each other."""
+    count = max(len(images), 1)
+    columns = min(count, _IMAGES_PER_ROW)
+    rows = -(-count // columns)
+    axes = panel.subplots(rows, columns, squeeze=False).ravel()
+    for axis in axes[len(images) :]:
+        axis.set_axis_off()
+    if images:
+        panel.suptitle("internal cameras", fontsize=11)
+    wrap = max(8, _TITLE_CHARACTERS // columns)
+    for axis, (camera, pixels) in zip(axes, images.items(), strict=False):
         axis.imshow(pixels, interpolation="nearest")
-        axis.set_title(f"internal camera {camera} ({pixels.shape[1]}x{pixels.shape[0]} px)", fontsize=10)
+        name = "\n".join(textwrap.wrap(camera, wrap, break_on_hyphens=False)) or camera
+        axis.set_title(f"{name}\n{pixels.shape[1]}x{pixels.shape[0]} px", fontsize=10)
         axis.set_xticks([])
         axis.set_yticks([])
 

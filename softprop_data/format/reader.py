@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import bisect
 import functools
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,6 +53,7 @@ from softprop_data.records.dataset import (
     ViewCloud,
     frame_uid,
 )
+from softprop_data.textio import NotStrictJSONError, loads_strict_json
 
 __all__ = ["FrameRef", "SoftPropDataset", "open_dataset"]
 
@@ -224,10 +224,10 @@ class SoftPropDataset:
         for session_id in attribute_list(self._members.group("/sessions").attrs.get("order", [])):
             attrs = self._members.group(f"/sessions/{session_id}").attrs
             try:
-                metadata = json.loads(attribute_text(attrs.get("metadata", "{}")))
-            except json.JSONDecodeError:
+                metadata = loads_strict_json(attribute_text(attrs.get("metadata", "{}")))
+            except NotStrictJSONError as problem:
                 raise SchemaError(
-                    f"{self.path}: /sessions/{session_id}@metadata is not JSON; run softprop-data validate"
+                    f"{self.path}: /sessions/{session_id}/@metadata {problem}; run softprop-data validate"
                 ) from None
             sessions[session_id] = SessionInfo(
                 id=session_id,

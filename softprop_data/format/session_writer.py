@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import json
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
+from contextlib import AbstractContextManager
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import h5py
 import numpy as np
@@ -16,8 +16,11 @@ from softprop_data.format.columns import BYTES, STRING, Column, PoseColumns, Tru
 from softprop_data.format.fingerprint import FingerprintHasher, StoredImage
 from softprop_data.format.imagecodec import decode_image, encode_image
 from softprop_data.format.record_checks import finite_array, rigid_matrix
+from softprop_data.format.schema import FormatSchema
 from softprop_data.records.dataset import (
+    Body,
     EncodedImage,
+    ExternalView,
     Frame,
     Image,
     InternalCamera,
@@ -26,11 +29,37 @@ from softprop_data.records.dataset import (
     ViewCloud,
     frame_uid,
 )
+from softprop_data.textio import dumps_attribute_json
 
-if TYPE_CHECKING:
-    from softprop_data.format.writer import DatasetWriter
+__all__ = ["SessionParent", "SessionWriter"]
 
-__all__ = ["SessionWriter"]
+
+class SessionParent(Protocol):
+    """What a session needs of the file it is written into (``DatasetWriter`` is one): the header records, how
+    to store images, and a guard around every write. The session writer knows nothing else of its parent, so
+    imports run one way: ``writer`` -> ``session_writer``."""
+
+    @property
+    def where(self) -> str: ...
+    @property
+    def schema(self) -> FormatSchema: ...
+    @property
+    def body(self) -> Body: ...
+    @property
+    def cameras(self) -> Sequence[InternalCamera]: ...
+    @property
+    def views(self) -> Sequence[ExternalView]: ...
+    @property
+    def image_encoding(self) -> str: ...
+    @property
+    def compression_level(self) -> int: ...
+    @property
+    def jpeg_quality(self) -> int: ...
+    @property
+    def truth_source(self) -> str: ...
+    def guard(self) -> AbstractContextManager[None]:
+        """A context in which a write the device refuses drops the whole file (``StorageError``)."""
+        ...
 
 
 class SessionWriter:
@@ -38,7 +67,7 @@ class SessionWriter:
 
     def __init__(
         self,
-        writer: DatasetWriter,
+        writer: SessionParent,
         group: h5py.Group,
         info: SessionInfo,
         *,
@@ -67,12 +96,8 @@ class SessionWriter:
 
     def set_metadata(self, metadata: Mapping[str, Any]) -> None:
         """Replace the session's metadata, e.g. with a report known only after its frames are written."""
-        try:
-            self._group.attrs["metadata"] = json.dumps(dict(metadata), sort_keys=True)
-        except TypeError as error:
-            raise RecordError(
-                f"{self._writer.where}: session {self.info.id!r} metadata is not JSON-serialisable ({error})"
-            ) from error
+        where = f"{self._writer.where}: session {self.info.id!r} metadata (/sessions/{self.info.id}/@metadata)"
+        self._group.attrs["metadata"] = dumps_attribute_json(dict(metadata), where=where, error=RecordError)
 
     def _image_column(self, camera: InternalCamera) -> Column:
         images = self._group.require_group("images")

@@ -7,7 +7,6 @@ the fingerprint) are in ``file_rules``; the ``complete`` flag is checked last.
 
 from __future__ import annotations
 
-import json
 import os
 import re
 from collections.abc import Iterator
@@ -33,6 +32,7 @@ from softprop_data.format.schema import (
     reading_schema,
 )
 from softprop_data.format.versions import check_readable_version
+from softprop_data.textio import NotStrictJSONError, loads_strict_json
 
 __all__ = ["Problem", "require_valid", "validate"]
 
@@ -307,7 +307,7 @@ def _attribute_value_problem(value: Any, spec: AttributeSpec) -> str | None:
 
 def _json_object_problem(text: str) -> str | None:
     try:
-        parsed = json.loads(text)
-    except json.JSONDecodeError as error:
-        return f"is not JSON ({error.msg} at character {error.pos})"
+        parsed = loads_strict_json(text)
+    except NotStrictJSONError as problem:
+        return str(problem)
     return None if isinstance(parsed, dict) else "is JSON but not an object"

@@ -4,8 +4,11 @@ An entry is published as one reviewable JSON file (``entries/<dataset>--<split>-
 format ``softprop-leaderboard-entry``); ``leaderboard import`` reads those files back. An entry keeps
 the metric version it was scored with: ``softprop-metrics/1.0`` entries are format 1.0.0
 (``schemas/leaderboard-entry-1.0.json``), later ones format 1.1.0 (``-1.1.json``), which adds the
-``scoring_fingerprint`` and the board's floor row (``board_floor``); see ``versions``. Each is checked
-against its own version's schema. Published files are strict JSON: a NaN score is ``null``.
+``scoring_fingerprint`` and the board's floor row (``board_floor``); see ``versions``. A reference row
+(``reference``, set by ``leaderboard submit --reference``) or an entry with its viewer frames
+(``viewer``, ``viewer_data``) is format 1.2.0 (``-1.2.json``); an entry with neither stays 1.1.0. Each
+is checked against its own version's schema, a viewer's arrays beside it (``viewer_data.check_viewer``).
+Published files are strict JSON: a NaN score is ``null``.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from softprop_data.leaderboard.versions import (
     entry_version,
     is_legacy,
 )
+from softprop_data.leaderboard.viewer_data import check_viewer
 from softprop_data.textio import dumps_strict, load_json, to_strict_json
 
 __all__ = ["ENTRY_FORMAT", "Entry", "EntryIdentity", "entry_file_name", "entry_text", "read_entry_file"]
@@ -75,11 +79,13 @@ class Entry:
     results: Mapping[str, Any] = field(repr=False)
     scoring_fingerprint: str | None = None  # format 1.1: what score read, as results.json says
     board_floor: Mapping[str, Any] | None = field(default=None, repr=False)  # format 1.1: the board's floor row
+    reference: bool = False  # format 1.2: a reference row (leaderboard submit --reference), never by its name
+    viewer: Mapping[str, Any] | None = field(default=None, repr=False)  # format 1.2: the frames behind the numbers
 
     @property
     def version(self) -> str:
-        """The entry format: 1.0.0 for ``softprop-metrics/1.0`` results, 1.1.0 for later ones."""
-        return entry_version(self.metric_version)
+        """The entry format: 1.0.0 for 1.0 results; 1.2.0 for a reference row or one with its viewer; else 1.1.0."""
+        return entry_version(self.metric_version, self.reference or self.viewer is not None)
 
     @property
     def identity(self) -> EntryIdentity:
@@ -105,6 +111,10 @@ class Entry:
             del document["scoring_fingerprint"], document["board_floor"]
         else:
             document["board_floor"] = None if self.board_floor is None else dict(self.board_floor)
+        if self.version != "1.2.0":  # a 1.1 entry with neither stays as it was published
+            del document["reference"], document["viewer"]
+        else:
+            document["viewer"] = None if self.viewer is None else dict(self.viewer)
         return document
 
     def checked(self, where: str, remedy: str = FILE_REMEDY) -> Entry:
@@ -123,6 +133,8 @@ class Entry:
         document = to_strict_json(document)
         check_entry_document(document, where, remedy, version)
         _check_consistent(document, version, where, remedy)
+        if document.get("viewer") is not None:
+            check_viewer(document["viewer"], where)
         runtime = document["runtime_ms_per_frame"]
         return cls(
             **{name: document[name] for name in TEXT_FIELDS},
@@ -130,6 +142,8 @@ class Entry:
             results=document["results"],
             scoring_fingerprint=document.get("scoring_fingerprint"),
             board_floor=document.get("board_floor"),
+            reference=bool(document.get("reference", False)),
+            viewer=document.get("viewer"),
         )
 
 

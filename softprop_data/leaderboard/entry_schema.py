@@ -1,4 +1,4 @@
-"""The published entry's JSON Schemas (``schemas/leaderboard-entry-1.0.json`` and ``-1.1.json``), with ``jsonschema``.
+"""The published entry's JSON Schemas (``schemas/leaderboard-entry-1.0.json``, ``-1.1.json``, ``-1.2.json``).
 
 Every entry is checked against it wherever one comes in: an ``entries/*.json`` file that
 ``leaderboard import`` reads, a row that ``show`` or ``render`` reads back from a store, and an
@@ -21,8 +21,8 @@ from softprop_data.textio import load_json
 
 __all__ = ["ENTRY_SCHEMA_FILE", "FILE_REMEDY", "check_entry_document", "field_name"]
 
-ENTRY_SCHEMA_FILE = ENTRY_VERSIONS["1.1.0"]
-"""The schema of the entries written now (1.0 entries are checked against ``ENTRY_VERSIONS["1.0.0"]``)."""
+ENTRY_SCHEMA_FILE = ENTRY_VERSIONS["1.2.0"]
+"""The newest entry schema (each entry is checked against its own version's, ``ENTRY_VERSIONS``)."""
 _MESSAGE_LIMIT = 160
 
 

@@ -1,12 +1,14 @@
 """What ``leaderboard render`` owns in its output folder, and the manifest that lists it.
 
-Render writes ``README.md``, ``index.html`` and ``entries/`` and nothing else; ``.softprop-render.json``
-lists every file it wrote with its sha256. Before it replaces or deletes a file there, the file must be
-its own: listed in the manifest with the same sha256, or in render's own format (``README.md`` and
-``index.html`` open with the page's heading, ``entries/*.json`` are leaderboard entries under their
-canonical names), which adopts a folder rendered before manifests existed. Anything else (a README
-of another project, a note in ``entries/``, a folder where a page goes) is refused with
-``OutputExistsError`` unless ``overwrite``. Other siblings (``presets/``, the store) are never touched.
+Render writes ``README.md``, ``index.html``, ``entries/`` and ``viewers/`` (the viewers' data files)
+and nothing else; ``.softprop-render.json`` lists every file it wrote with its sha256. Before it
+replaces or deletes a file there, the file must be its own: listed in the manifest with the same
+sha256, or in render's own format (``README.md`` and ``index.html`` open with the page's heading,
+``entries/*.json`` are leaderboard entries under their canonical names, ``viewers/*.js`` open with
+the viewers' line of script), which adopts a folder rendered before manifests existed. Anything
+else (a README of another project, a note in ``entries/``, a folder where a page goes) is refused
+with ``OutputExistsError`` unless ``overwrite``. Other siblings (``presets/``, the store) are never
+touched.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from pathlib import Path
 
 from softprop_data._atomic import atomic_destination, remove_stale_siblings, storage_error, temporary_sibling
 from softprop_data.errors import OutputExistsError, SoftPropError
-from softprop_data.leaderboard.entries import Entry, entry_file_name, entry_text, read_entry_file
+from softprop_data.leaderboard.entries import entry_file_name, read_entry_file
 from softprop_data.leaderboard.errors import LeaderboardError
 from softprop_data.textio import dumps_strict, load_json
 
@@ -30,8 +32,10 @@ __all__ = [
     "MANIFEST_NAME",
     "MARKDOWN_HEAD",
     "PAGES",
+    "VIEWERS",
+    "VIEWER_PREFIX",
     "claim_folder",
-    "write_entries",
+    "write_folder",
     "write_manifest",
     "write_page",
 ]
@@ -41,7 +45,11 @@ MANIFEST_FORMAT = "softprop-leaderboard-render"
 MANIFEST_VERSION = "1.0.0"
 PAGES = ("README.md", "index.html")
 ENTRIES = "entries"
-MARKDOWN_HEAD = "# softprop-data leaderboard\n\nThe published softprop-data leaderboard."
+VIEWERS = "viewers"
+"""The folder beside the page that holds the viewers' data files, one ``<entry file stem>.js`` per entry."""
+VIEWER_PREFIX = "window.SOFTPROP_VIEWERS=window.SOFTPROP_VIEWERS||{};window.SOFTPROP_VIEWERS["
+"""How every viewer data file starts."""
+MARKDOWN_HEAD = "# softprop-data leaderboard\n\nThe published softprop-data leaderboard"
 HTML_HEAD = '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
 _HTML_TITLE = "<title>softprop-data leaderboard</title>"
 _HEAD_BYTES = 4096
@@ -104,13 +112,19 @@ def _entry_in_format(path: Path) -> bool:
         return False
 
 
+def _viewer_in_format(path: Path) -> bool:
+    return path.suffix == ".js" and _page_in_format(path, (VIEWER_PREFIX,))
+
+
 def _is_own(path: Path, name: str, manifest: Mapping[str, str]) -> bool:
     """A regular file (not a link) that render wrote: listed with its sha256, or in render's format."""
     if path.is_symlink() or not path.is_file():
         return False
     if _listed(path, name, manifest):
         return True
-    return _page_in_format(path, _HEADS[name]) if name in _HEADS else _entry_in_format(path)
+    if name in _HEADS:
+        return _page_in_format(path, _HEADS[name])
+    return _viewer_in_format(path) if name.startswith(f"{VIEWERS}/") else _entry_in_format(path)
 
 
 def claim_folder(folder: Path, overwrite: bool) -> None:
@@ -130,18 +144,19 @@ def claim_folder(folder: Path, overwrite: bool) -> None:
         path = folder / name
         if (path.exists() or path.is_symlink()) and not _is_own(path, name, manifest):
             raise _foreign(path)
-    _claim_entries(folder / ENTRIES, manifest)
+    for name in (ENTRIES, VIEWERS):
+        _claim_subfolder(folder / name, manifest)
 
 
-def _claim_entries(entries: Path, manifest: Mapping[str, str]) -> None:
-    """entries/ is replaced whole, so every file in it must be render's."""
-    if not entries.exists() and not entries.is_symlink():
+def _claim_subfolder(subfolder: Path, manifest: Mapping[str, str]) -> None:
+    """entries/ and viewers/ are replaced whole, so every file in them must be render's."""
+    if not subfolder.exists() and not subfolder.is_symlink():
         return
-    if entries.is_symlink() or not entries.is_dir():
-        raise _foreign(entries)
-    for path in sorted(entries.iterdir()):
-        if not _is_own(path, f"{ENTRIES}/{path.name}", manifest):
-            raise _foreign(path, "pass --overwrite to delete it (render replaces entries/ whole)")
+    if subfolder.is_symlink() or not subfolder.is_dir():
+        raise _foreign(subfolder)
+    for path in sorted(subfolder.iterdir()):
+        if not _is_own(path, f"{subfolder.name}/{path.name}", manifest):
+            raise _foreign(path, f"pass --overwrite to delete it (render replaces {subfolder.name}/ whole)")
 
 
 def write_page(path: Path, text: str) -> None:
@@ -173,20 +188,25 @@ def _swap_in(temporary: Path, folder: Path) -> None:
     _remove(previous)
 
 
-def write_entries(folder: Path, entries: Sequence[Entry]) -> list[Path]:
-    """A fresh entries/ folder, swapped in whole, so no stale or half-written file is ever left."""
+def write_folder(folder: Path, files: Mapping[str, str]) -> list[Path]:
+    """A fresh ``folder`` of ``files`` (name to text), swapped in whole: no stale or half-written file is ever left.
+
+    With no files, the folder is removed (render owns it whole).
+    """
     remove_stale_siblings(folder)
     temporary = temporary_sibling(folder)
     try:
         temporary.mkdir(parents=True)
-        for entry in entries:
-            (temporary / entry_file_name(entry)).write_text(entry_text(entry), encoding="utf-8")
+        for name, text in files.items():
+            (temporary / name).write_text(text, encoding="utf-8")
         _swap_in(temporary, folder)
+        if not files:
+            _remove(folder)
     except OSError as error:
         raise storage_error(folder, error) from error
     finally:
         shutil.rmtree(temporary, ignore_errors=True)
-    return sorted(folder / entry_file_name(entry) for entry in entries)
+    return sorted(folder / name for name in files)
 
 
 def write_manifest(folder: Path, written: Sequence[Path]) -> Path:

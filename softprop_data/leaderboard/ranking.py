@@ -145,6 +145,7 @@ class Board:
         return {
             "rank": ranked.rank,
             "method": entry.method,
+            "reference": entry.reference,
             "authors": entry.authors,
             "dataset": entry.dataset_name,
             "dataset_fingerprint": entry.dataset_fingerprint,

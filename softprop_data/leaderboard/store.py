@@ -13,7 +13,8 @@ so an empty file or a foreign SQLite file is refused byte-identical. A writer ch
 a store before it switches it to WAL, and removes a store file it created if it then fails.
 Every entry read back is checked against its version's entry schema (``Entry.from_dict``).
 The tables and their migrations are ``store_schema``'s; a writer migrates an older store, a reader
-reads it as it is (a store before version 3 holds 1.0 entries only, without the floor columns).
+reads it as it is (a store before version 3 holds 1.0 entries only, without the floor columns; one
+before version 4 has no reference rows and no viewer frames: ``opened_version`` tells the caller).
 """
 
 from __future__ import annotations
@@ -32,7 +33,15 @@ from typing import Any, TypeVar
 
 from softprop_data.leaderboard.entries import ENTRY_FORMAT, Entry, EntryIdentity
 from softprop_data.leaderboard.errors import EntryError, LeaderboardError, StoreBusyError, StoreVersionError
-from softprop_data.leaderboard.store_schema import COLUMNS, FLOOR_COLUMNS, FLOOR_SCHEMA_VERSION, MIGRATIONS
+from softprop_data.leaderboard.store_schema import (
+    COLUMNS,
+    FLOOR_COLUMNS,
+    FLOOR_SCHEMA_VERSION,
+    MIGRATIONS,
+    VIEWER_COLUMNS,
+    VIEWER_DEFAULTS,
+    VIEWER_SCHEMA_VERSION,
+)
 from softprop_data.leaderboard.store_schema import SCHEMA_VERSION as SCHEMA_VERSION
 from softprop_data.leaderboard.versions import entry_version, is_legacy
 from softprop_data.textio import dumps_strict, parse_json_text
@@ -43,6 +52,7 @@ __all__ = [
     "AddResult",
     "LeaderboardStore",
     "StoredEntries",
+    "older_store_note",
     "read_store",
     "stored_entries",
 ]
@@ -296,6 +306,11 @@ class LeaderboardStore:
         return {row[0] for row in connection.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
 
     @property
+    def opened_version(self) -> int:
+        """The schema version the store had when opened (a reader never migrates it)."""
+        return self._opened_version
+
+    @property
     def schema_version(self) -> int:
         return int(self._connection.execute("SELECT MAX(version) FROM schema_version").fetchone()[0])
 
@@ -304,7 +319,9 @@ class LeaderboardStore:
     def _rows(self, where: str = "", parameters: Sequence[str] = ()) -> list[Sequence[Any]]:
         # a store older than version 3, opened read-only, has no floor columns: it holds 1.0 entries only
         floors = FLOOR_COLUMNS if self._opened_version >= FLOOR_SCHEMA_VERSION else ("NULL",) * len(FLOOR_COLUMNS)
-        query = f"SELECT id, results_json, {', '.join((*COLUMNS, *floors))} FROM entries {where} ORDER BY id"
+        viewers = VIEWER_COLUMNS if self._opened_version >= VIEWER_SCHEMA_VERSION else VIEWER_DEFAULTS
+        names = ", ".join((*COLUMNS, *floors, *viewers))
+        query = f"SELECT id, results_json, {names} FROM entries {where} ORDER BY id"
         return self._retrying(lambda: self._connection.execute(query, parameters).fetchall())
 
     def find(self, identity: EntryIdentity) -> tuple[int, Entry] | None:
@@ -378,6 +395,19 @@ def stored_entries(path: str | os.PathLike[str] = DEFAULT_STORE) -> list[Entry]:
         return [entry for _, entry in store.entries()]
 
 
+def older_store_note(path: str | os.PathLike[str] = DEFAULT_STORE) -> str | None:
+    """What ``render`` says of a store from before viewers (schema version 4), read read-only; None for a newer one."""
+    with LeaderboardStore(path, read_only=True) as store:
+        version = store.opened_version
+    if version >= VIEWER_SCHEMA_VERSION:
+        return None
+    return (
+        f"{path}: store schema version {version}, from before entries kept their frames: its entries render without "
+        "viewers and reference marks; any leaderboard submit or import migrates it, and entries submitted again "
+        "carry their frames"
+    )
+
+
 def read_store(path: str | os.PathLike[str] = DEFAULT_STORE) -> StoredEntries:
     """The valid entries of the store at ``path`` and the rows left out, read read-only (for ``show``)."""
     with LeaderboardStore(path, read_only=True) as store:
@@ -386,12 +416,19 @@ def read_store(path: str | os.PathLike[str] = DEFAULT_STORE) -> StoredEntries:
 
 def _values(entry: Entry) -> Sequence[Any]:
     floor = None if entry.board_floor is None else dumps_strict(entry.board_floor, sort_keys=True)
-    return [*(getattr(entry, column) for column in COLUMNS), entry.scoring_fingerprint, floor]
+    viewer = None if entry.viewer is None else dumps_strict(entry.viewer, sort_keys=True)
+    return [
+        *(getattr(entry, column) for column in COLUMNS),
+        entry.scoring_fingerprint,
+        floor,
+        int(entry.reference),
+        viewer,
+    ]
 
 
 def _insert(connection: sqlite3.Connection, entry: Entry) -> int | None:
     """The new row's id, or None where that submission is already on that board."""
-    names = (*COLUMNS, *FLOOR_COLUMNS, "results_json", "per_session_json")
+    names = (*COLUMNS, *FLOOR_COLUMNS, *VIEWER_COLUMNS, "results_json", "per_session_json")
     cursor = connection.execute(
         f"INSERT INTO entries ({', '.join(names)}) VALUES ({', '.join('?' * len(names))}) "
         "ON CONFLICT (submission_sha256, dataset_fingerprint, split_sha256, part, metric_version) DO NOTHING",
@@ -403,14 +440,19 @@ def _insert(connection: sqlite3.Connection, entry: Entry) -> int | None:
 def _entry_from_row(row: Sequence[Any], store: Path) -> tuple[int, Entry]:
     """The row as an entry, checked against its version's entry schema; ``EntryError`` names the store, row, method."""
     entry_id, results_json, *values = row
-    fields = dict(zip((*COLUMNS, *FLOOR_COLUMNS), values, strict=True))
+    fields = dict(zip((*COLUMNS, *FLOOR_COLUMNS, *VIEWER_COLUMNS), values, strict=True))
     where = f"{store}: entry {entry_id} ({str(fields.get('method'))[:40]!r})"
     results = _json_column(results_json, "results_json", where)
     scoring, floor_json = fields.pop("scoring_fingerprint"), fields.pop("board_floor_json")
-    document = {"format": ENTRY_FORMAT, "version": entry_version(str(fields["metric_version"])), **fields}
+    reference, viewer_json = bool(fields.pop("reference")), fields.pop("viewer_json")
+    extended = reference or viewer_json is not None
+    document = {"format": ENTRY_FORMAT, "version": entry_version(str(fields["metric_version"]), extended), **fields}
     if not is_legacy(str(fields["metric_version"])):
         floor = None if floor_json is None else _json_column(floor_json, "board_floor_json", where)
         document.update(scoring_fingerprint=scoring, board_floor=floor)
+        if extended:
+            viewer = None if viewer_json is None else _json_column(viewer_json, "viewer_json", where)
+            document.update(reference=reference, viewer=viewer)
     return int(entry_id), Entry.from_dict({**document, "results": results}, where, _ROW_REMEDY)
 
 

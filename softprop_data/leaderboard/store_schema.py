@@ -6,13 +6,25 @@ entries) and widens the unique key to the board: (submission sha256, dataset fin
 sha256, part, metric version), so the same predictions scored under 1.0 and 1.1 are two entries on
 two boards. The rebuild copies every row with its id; 1.0 rows get NULL in the new columns.
 A store older than version 3 opened read-only is read as it is, with NULL for those columns.
+Version 4 adds ``reference`` (0 or 1: a reference row, ``leaderboard submit --reference``) and
+``viewer_json`` (the entry's viewer frames, ``viewer_data``; NULL for entries submitted before it):
+entry format 1.2. A store before version 4 read read-only gives 0 and NULL for them.
 """
 
 from __future__ import annotations
 
 from softprop_data.leaderboard.entries import TEXT_FIELDS
 
-__all__ = ["COLUMNS", "FLOOR_COLUMNS", "FLOOR_SCHEMA_VERSION", "MIGRATIONS", "SCHEMA_VERSION"]
+__all__ = [
+    "COLUMNS",
+    "FLOOR_COLUMNS",
+    "FLOOR_SCHEMA_VERSION",
+    "MIGRATIONS",
+    "SCHEMA_VERSION",
+    "VIEWER_COLUMNS",
+    "VIEWER_DEFAULTS",
+    "VIEWER_SCHEMA_VERSION",
+]
 
 _ENTRY_COLUMNS_V1 = """
     method TEXT NOT NULL,
@@ -70,9 +82,22 @@ MIGRATIONS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
             "CREATE INDEX entries_board ON entries (dataset_fingerprint, split_sha256, part, metric_version)",
         ),
     ),
+    (
+        4,
+        "entries: reference (a reference row) and viewer_json (the frames behind the numbers): entry format 1.2",
+        (
+            "ALTER TABLE entries ADD COLUMN reference INTEGER NOT NULL DEFAULT 0",
+            "ALTER TABLE entries ADD COLUMN viewer_json TEXT",
+        ),
+    ),
 )
 SCHEMA_VERSION = MIGRATIONS[-1][0]
 FLOOR_SCHEMA_VERSION = 3
 """The first version with ``scoring_fingerprint`` and ``board_floor_json``."""
 COLUMNS = (*TEXT_FIELDS, "runtime_ms_per_frame")
 FLOOR_COLUMNS = ("scoring_fingerprint", "board_floor_json")
+VIEWER_SCHEMA_VERSION = 4
+"""The first version with ``reference`` and ``viewer_json``."""
+VIEWER_COLUMNS = ("reference", "viewer_json")
+VIEWER_DEFAULTS = ("0", "NULL")
+"""What a store before version 4 reads for them."""

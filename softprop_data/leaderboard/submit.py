@@ -9,6 +9,10 @@ only the split they trained on, on that split's board).
 On a board whose dataset carries noiseless truth (its results have a ``floor``), the first entry's
 submit also scores the oracle at 10,000 points (``scoring.score_floor``); that floor row is stored
 with the entry (``Entry.board_floor``) and every later entry of the board carries the same row.
+
+Every new 1.1 entry also stores its viewer frames (``frames.viewer_frames``: the three worst test
+frames and the median one by per-frame ``hausdorff_mm``, their clouds downsampled), and
+``reference=True`` (``--reference``, which ``scripts/reference-entries`` passes) marks it a reference row.
 """
 
 from __future__ import annotations
@@ -184,8 +188,13 @@ def submit(
     part: str = "test",
     workers: int = 2,
     progress: Callable[[int], None] | None = None,
+    reference: bool = False,
 ) -> AddResult:
-    """Score ``submission`` on ``part`` of ``split`` and store the entry; report a duplicate instead."""
+    """Score ``submission`` on ``part`` of ``split`` and store the entry with its viewer frames; report a duplicate.
+
+    ``reference`` marks the entry a reference row (the maintainers' baselines), whatever its method is called.
+    """
+    from softprop_data.leaderboard.frames import viewer_frames
     from softprop_data.scoring.score import score_submission
     from softprop_data.splits import manifest_sha256, read_manifest
 
@@ -213,7 +222,12 @@ def submit(
             progress=progress,
             labels=labels,
         )
+        viewer = None
+        if not is_legacy(scored.scores.metric_version):
+            per_frame = Path(scratch) / "scores" / "per_frame.csv"
+            viewer = viewer_frames(dataset, submission_path, labels, per_frame, f"{submission}: its viewer frames")
     entry = _entry(scored.scores, manifest.name, part, method, authors, description, dataset_name, submitted)
+    entry = dataclasses.replace(entry, reference=reference, viewer=viewer)
     entry = _with_floor(entry, store, dataset, split, labels, submission_path)
     entry = entry.checked(f"{submission}: its entry", "shorten the --method, --authors, --description or hardware text")
     with LeaderboardStore(store) as board:  # made only now: a submission refused above leaves no store behind

@@ -4,7 +4,9 @@ A board is one (dataset, split, part, metric version): a ``softprop-metrics/1.0`
 ``softprop-metrics/1.1`` one never share a board or a ranking. Entries of ``softprop-metrics/1.0``
 are written in entry format 1.0.0 (``schemas/leaderboard-entry-1.0.json``), as they were published;
 every later metric version in entry format 1.1.0 (``schemas/leaderboard-entry-1.1.json``), which adds
-the ``scoring_fingerprint`` and the board's ``board_floor`` row.
+the ``scoring_fingerprint`` and the board's ``board_floor`` row, or, where the entry is a reference row
+or carries its viewer frames, in 1.2.0 (``-1.2.json``: adds ``reference`` and ``viewer``), so that an
+entry without either re-renders byte for byte as it was published.
 """
 
 from __future__ import annotations
@@ -35,7 +37,11 @@ NO_TRUTH = "no floor: the dataset carries no noiseless truth"
 NO_FLOOR_ROW = "no floor row stored for this board; submit an entry again to compute it"
 RESCORE = "re-score it with this softprop-data (softprop-data score ..., then leaderboard submit)"
 
-ENTRY_VERSIONS = {"1.0.0": "leaderboard-entry-1.0.json", "1.1.0": "leaderboard-entry-1.1.json"}
+ENTRY_VERSIONS = {
+    "1.0.0": "leaderboard-entry-1.0.json",
+    "1.1.0": "leaderboard-entry-1.1.json",
+    "1.2.0": "leaderboard-entry-1.2.json",
+}
 """Each entry format version this package reads and the schema (in ``schemas/``) it is checked against."""
 
 _VERSION = re.compile(r"^softprop-metrics/([0-9]+)\.([0-9]+)$")
@@ -50,9 +56,14 @@ def is_legacy(metric_version: str) -> bool:
     return metric_version == LEGACY_METRIC_VERSION
 
 
-def entry_version(metric_version: str) -> str:
-    """The entry format an entry of ``metric_version`` is written in: 1.0.0 for 1.0 results, else 1.1.0."""
-    return "1.0.0" if is_legacy(metric_version) else "1.1.0"
+def entry_version(metric_version: str, extended: bool = False) -> str:
+    """The entry format an entry of ``metric_version`` is written in: 1.0.0 for 1.0 results, else 1.1.0.
+
+    ``extended``: the entry is a reference row or carries viewer frames, which 1.2.0 adds (never on 1.0).
+    """
+    if is_legacy(metric_version):
+        return "1.0.0"
+    return "1.2.0" if extended else "1.1.0"
 
 
 def version_order(metric_version: str) -> tuple[int, int]:

@@ -2,10 +2,14 @@
 
 Each process opens the HDF5 file itself, on its first item: construction reads the header and
 closes the file, and a handle never crosses into DataLoader workers (h5py handles do not
-survive fork, and an open handle blocks a later writer's lock). Items hold the internal cameras
-stacked as channels (3 x cameras, in the dataset's camera order) at a configured resolution, and
-one normalised cloud per external view with presence flags and lengths. Point sampling is drawn
-from (seed + epoch, frame uid, view) alone, so workers and repeated epochs agree.
+survive fork, and an open handle blocks a later writer's lock). A caller that holds the file open
+already (``train``) may lend its handle (``dataset=``): the header is read from it and the items of
+this process read through it; ``close()`` then only lets go of it, and a worker opens its own.
+
+Items hold the internal cameras stacked as channels (3 x cameras, in the dataset's camera order) at
+a configured resolution, and one normalised cloud per external view with presence flags and
+lengths. Point sampling is drawn from (seed + epoch, frame uid, view) alone, so workers and
+repeated epochs agree.
 
 Each process keeps what it has read in RAM (``cache_bytes``, 1 GiB by default; 0 turns it off):
 a frame's images as uint8 planes already resized, and its stored clouds, so later epochs read
@@ -28,6 +32,7 @@ a vertex). Construction then refuses frames without truth (``MissingTruthError``
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 from collections.abc import Sequence
@@ -107,6 +112,7 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
         cache_bytes: int = DEFAULT_CACHE_BYTES,
         geometry: bool = False,
         truth: bool = False,
+        dataset: SoftPropDataset | None = None,
     ) -> None:
         if points_per_view is not None and points_per_view < 1:
             raise FrameDataError(f"points_per_view {points_per_view} must be positive, or None for every point")
@@ -121,32 +127,38 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
         self.seed = int(seed)
         self.normalize = normalize
         self.read_clouds = clouds  # False for prediction: images only, every view reported absent
-        with open_dataset(self.path) as dataset:
-            self.views = list(dataset.views)
-            self.cameras = list(dataset.cameras)
-            self.center = np.asarray(dataset.normalization.center, dtype=np.float64).reshape(3)
-            self.scale = float(dataset.normalization.scale)
-            self.fingerprint = cited_fingerprint(dataset)  # a public file cites its full dataset
-            self._indices = self._global_indices(dataset)
-            self.geometry = geometry
-            self.view_cameras: tuple[ViewCamera, ...] = view_cameras(dataset) if geometry else ()
-            self._world_body = body_poses(dataset, self._indices, self.frame_uids) if geometry else None
-            self._view_world = np.stack([camera.view_world for camera in self.view_cameras]) if geometry else None
-            self._located = sessions_of(dataset, self._indices) if geometry else []
-            if geometry:
-                check_masks(dataset, self._indices, self.frame_uids)
-            self.read_truth = truth
-            if truth:
-                check_truth(dataset, self._indices, self.frame_uids)
-            self._faces = np.asarray(dataset.body.rest_faces, dtype=np.int64) if truth else None
+        self.geometry = geometry
+        self.read_truth = truth
+        with _header_source(self.path, dataset) as source:
+            self._read_header(source)
         self.channels = 3 * len(self.cameras)
         # shared memory, so set_epoch in the parent reaches persistent workers too
         self._epoch = torch.zeros(1, dtype=torch.int64).share_memory_()
-        self._dataset: SoftPropDataset | None = None
-        self._owner_pid = 0
+        self._dataset: SoftPropDataset | None = dataset  # None: opened on this process's first item
+        self._owner_pid = os.getpid() if dataset is not None else 0
+        self._borrowed = dataset is not None  # the caller's handle: let go of by close(), never closed here
         self.cache_bytes = int(cache_bytes)
         self._cache: dict[int, _Stored] = {}
         self._cached_bytes = 0
+
+    def _read_header(self, dataset: SoftPropDataset) -> None:
+        """The cameras, views, normalisation and frame indices (with ``geometry``, where each view saw the body;
+        with ``truth``, the mesh's faces), checked: what every item needs, read once."""
+        self.views = list(dataset.views)
+        self.cameras = list(dataset.cameras)
+        self.center = np.asarray(dataset.normalization.center, dtype=np.float64).reshape(3)
+        self.scale = float(dataset.normalization.scale)
+        self.fingerprint = cited_fingerprint(dataset)  # a public file cites its full dataset
+        self._indices = self._global_indices(dataset)
+        self.view_cameras: tuple[ViewCamera, ...] = view_cameras(dataset) if self.geometry else ()
+        self._world_body = body_poses(dataset, self._indices, self.frame_uids) if self.geometry else None
+        self._view_world = np.stack([camera.view_world for camera in self.view_cameras]) if self.geometry else None
+        self._located = sessions_of(dataset, self._indices) if self.geometry else []
+        if self.geometry:
+            check_masks(dataset, self._indices, self.frame_uids)
+        if self.read_truth:
+            check_truth(dataset, self._indices, self.frame_uids)
+        self._faces = np.asarray(dataset.body.rest_faces, dtype=np.int64) if self.read_truth else None
 
     def _global_indices(self, dataset: SoftPropDataset) -> list[int]:
         indices = []
@@ -161,16 +173,23 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
 
     @classmethod
     def from_split(
-        cls, path: str | os.PathLike[str], split_path: str | os.PathLike[str], part: str = "train", **options: Any
+        cls,
+        path: str | os.PathLike[str],
+        split_path: str | os.PathLike[str],
+        part: str = "train",
+        *,
+        dataset: SoftPropDataset | None = None,
+        **options: Any,
     ) -> FrameDataset:
-        """The frames of one part of a split manifest, after checking the manifest fits the file."""
+        """The frames of one part of a split manifest, after checking the manifest fits the file (read through
+        ``dataset``, the file at ``path`` held open by the caller, where given)."""
         manifest = read_manifest(split_path)
-        with open_dataset(path) as dataset:
-            check_manifest(manifest, dataset, str(split_path))
+        with _header_source(Path(path), dataset) as source:
+            check_manifest(manifest, source, str(split_path))
         names = [existing.name for existing in manifest.parts]
         if part not in names:
             raise SplitError(f"{split_path}: no part {part!r} in this split of {path}; its parts are {names}")
-        return cls(path, manifest.part(part).frame_uids, **options)
+        return cls(path, manifest.part(part).frame_uids, dataset=dataset, **options)
 
     # -- the handle, one per process --------------------------------------------------------
 
@@ -178,17 +197,19 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
         if self._dataset is None or self._owner_pid != os.getpid():
             self._dataset = open_dataset(self.path)  # an inherited handle is dropped, never used
             self._owner_pid = os.getpid()
+            self._borrowed = False
         return self._dataset
 
     def close(self) -> None:
-        """Close this process's handle; the next item opens the file again."""
-        if self._dataset is not None and self._owner_pid == os.getpid():
+        """Close this process's handle (or let go of a lent one); the next item opens the file again."""
+        if self._dataset is not None and self._owner_pid == os.getpid() and not self._borrowed:
             self._dataset.close()
         self._dataset = None
+        self._borrowed = False
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_dataset"] = None
+        state["_dataset"], state["_borrowed"] = None, False
         state["_cache"], state["_cached_bytes"] = {}, 0  # a pickled copy fills its own cache
         return state
 
@@ -312,6 +333,11 @@ class FrameDataset(torch.utils.data.Dataset[dict[str, Any]]):
         if not self.normalize:
             return np.asarray(points, dtype=np.float32)
         return ((np.asarray(points, dtype=np.float64) - self.center) / self.scale).astype(np.float32)
+
+
+def _header_source(path: Path, dataset: SoftPropDataset | None) -> contextlib.AbstractContextManager[SoftPropDataset]:
+    """The lent ``dataset`` (left open), or the file at ``path`` opened for the header and closed after."""
+    return contextlib.nullcontext(dataset) if dataset is not None else open_dataset(path)
 
 
 def _mask_of(cloud: ViewCloud) -> npt.NDArray[Any] | None:

@@ -15,7 +15,7 @@ from typing import Any
 import torch
 
 from softprop_data import __version__
-from softprop_data.format.reader import open_dataset
+from softprop_data.format.reader import SoftPropDataset
 from softprop_data.models.checkpoint import LAST_FORMAT, RUN_FILE, RunDescription, load_checkpoint, read_run
 from softprop_data.models.config import RESUMABLE, TrainConfig, option_flag
 from softprop_data.models.errors import CheckpointError, ModelError
@@ -29,8 +29,9 @@ class ResumeError(ModelError):
     """``--resume`` of a run that cannot be continued exactly with these inputs."""
 
 
-def check_resumable(run_dir: Path, dataset_path: Path, split_path: Path, config: TrainConfig) -> RunDescription:
-    """The run ``--resume`` continues, refused unless its version, data, split and options are these."""
+def check_resumable(run_dir: Path, dataset: SoftPropDataset, split_path: Path, config: TrainConfig) -> RunDescription:
+    """The run ``--resume`` continues, refused unless its version, data (``dataset``, the file ``train`` holds
+    open), split and options are these."""
     path = run_dir / RUN_FILE
     if not path.is_file():
         raise ResumeError(f"{path}: nothing to resume (no run there); train without --resume to start it")
@@ -42,11 +43,9 @@ def check_resumable(run_dir: Path, dataset_path: Path, split_path: Path, config:
             f"{path}: trained with {made}, not {__version__}, which may train differently; "
             "resume it with that version, or start a new run"
         )
-    with open_dataset(dataset_path) as dataset:
-        fingerprint = cited_fingerprint(dataset)
-    if fingerprint != run["dataset_fingerprint"]:
+    if cited_fingerprint(dataset) != run["dataset_fingerprint"]:
         raise ResumeError(
-            f"{dataset_path}: not the data {run_dir} was trained on (another fingerprint); "
+            f"{dataset.path}: not the data {run_dir} was trained on (another fingerprint); "
             f"resume with {run['dataset']}, or start a new run"
         )
     if run["split_sha256"] != manifest_sha256(split_path):

@@ -12,8 +12,10 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Mapping
-from typing import Any, NamedTuple
+from typing import Any
 
+from softprop_data.limits import CAPS, Range, shown
+from softprop_data.limits import range_problem as bounds_problem
 from softprop_data.models.decoders import DECODERS
 from softprop_data.models.errors import CheckpointError
 from softprop_data.models.loss import SUPERVISIONS
@@ -23,27 +25,23 @@ from softprop_data.records.dataset import NAME_PATTERN
 
 __all__ = ["RANGES", "Range", "check_run", "range_problem"]
 
-
-class Range(NamedTuple):
-    low: float
-    high: float
-    integer: bool = True
-
-
+_OPTIONS = (
+    "latent",
+    "image_side",
+    "points",
+    "batch_size",
+    "epochs",
+    "steps",
+    "seed",
+    "learning_rate",
+    "budget_minutes",
+)
 RANGES: dict[str, Range] = {
-    "latent": Range(1, 8192),
-    "image_side": Range(16, 4096),  # each of width and height, in pixels
+    **{name: CAPS[name] for name in _OPTIONS},  # the training options' caps (softprop_data.limits)
+    "workers": CAPS["loader_workers"],
     "views": Range(1, 64),
     "channels": Range(3, 192),  # 3 per internal camera, 1 to 64 cameras
-    "points": Range(1, 1_000_000),  # training points per view
-    "batch_size": Range(1, 4096),
-    "epochs": Range(1, 1_000_000),  # or null when steps decide
-    "steps": Range(1, 10**9),  # train.steps, eval_every, checkpoint_every; or null
     "step": Range(0, 10**9),  # steps done (run.step, history rows, best.step)
-    "workers": Range(0, 256),
-    "seed": Range(-(2**63), 2**63 - 1),
-    "learning_rate": Range(0, 10, integer=False),  # exclusive of 0
-    "budget_minutes": Range(0, 1e7, integer=False),  # exclusive of 0; or null
     "history": Range(0, 1_000_000),  # epochs recorded
     "count": Range(0, 10**15),  # weights, stored floats
 }
@@ -51,24 +49,9 @@ MAX_TEXT = 1000
 _HEX64 = re.compile(r"[0-9a-f]{64}")
 
 
-def _shown(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else f"{text[:57]}..."
-
-
 def range_problem(value: Any, name: str) -> str | None:
     """Why ``value`` is outside ``RANGES[name]`` (or of the wrong type), or None."""
-    bounds = RANGES[name]
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return f"is {_shown(value)}, not a number"
-    if bounds.integer and not isinstance(value, int):
-        return f"is {_shown(value)}, not an integer"
-    exclusive = not bounds.integer and bounds.low == 0
-    low_ok = value > bounds.low if exclusive else value >= bounds.low
-    if not (math.isfinite(value) and low_ok and value <= bounds.high):
-        low = f"({bounds.low:g}" if exclusive else f"[{bounds.low:g}"
-        return f"is {_shown(value)}, outside {low}, {bounds.high:g}]"
-    return None
+    return bounds_problem(value, RANGES[name])
 
 
 class _Fields:
@@ -77,7 +60,7 @@ class _Fields:
     def __init__(self, document: Any, where: str, prefix: str) -> None:
         self.where, self.prefix = where, prefix
         if not isinstance(document, Mapping):
-            raise self.wrong("", f"is {_shown(document)}, not an object")
+            raise self.wrong("", f"is {shown(document)}, not an object")
         self.document = document
 
     def wrong(self, field: str, problem: str) -> CheckpointError:
@@ -99,20 +82,20 @@ class _Fields:
     def text(self, field: str, *, pattern: re.Pattern[str] | None = None, choices: tuple[str, ...] = ()) -> None:
         value = self.get(field)
         if not isinstance(value, str) or len(value) > MAX_TEXT:
-            raise self.wrong(field, f"is {_shown(value)}, not a string")
+            raise self.wrong(field, f"is {shown(value)}, not a string")
         if choices and value not in choices:
-            raise self.wrong(field, f"is {_shown(value)}, not one of {', '.join(choices)}")
+            raise self.wrong(field, f"is {shown(value)}, not one of {', '.join(choices)}")
         if pattern is not None and not pattern.fullmatch(value):
-            raise self.wrong(field, f"is {_shown(value)}, which does not match {pattern.pattern}")
+            raise self.wrong(field, f"is {shown(value)}, which does not match {pattern.pattern}")
 
     def flag(self, field: str) -> None:
         if field in self.document and not isinstance(self.document[field], bool):
-            raise self.wrong(field, f"is {_shown(self.document[field])}, not true or false")
+            raise self.wrong(field, f"is {shown(self.document[field])}, not true or false")
 
     def image_size(self) -> None:
         value = self.get("image_size")
         if not isinstance(value, list) or len(value) != 2:
-            raise self.wrong("image_size", f"is {_shown(value)}, not [width, height]")
+            raise self.wrong("image_size", f"is {shown(value)}, not [width, height]")
         for side in value:
             problem = range_problem(side, "image_side")
             if problem is not None:
@@ -132,11 +115,11 @@ def _check_model(model: Any, where: str) -> None:
     _check_residual(fields)
     views = fields.get("views")
     if not isinstance(views, list) or range_problem(len(views), "views") is not None:
-        raise fields.wrong("views", f"is {_shown(views)}, not a list of 1 to 64 view names")
+        raise fields.wrong("views", f"is {shown(views)}, not a list of 1 to 64 view names")
     if any(not isinstance(view, str) or not NAME_PATTERN.fullmatch(view) for view in views) or len(set(views)) < len(
         views
     ):
-        raise fields.wrong("views", f"is {_shown(views)}, not distinct names matching {NAME_PATTERN.pattern}")
+        raise fields.wrong("views", f"is {shown(views)}, not distinct names matching {NAME_PATTERN.pattern}")
     if fields.get("channels") % 3:
         raise fields.wrong("channels", f"is {fields.get('channels')}, not 3 per internal camera")
     if not isinstance(model.get("extra", {}), dict):
@@ -148,9 +131,9 @@ def _check_residual(fields: _Fields) -> None:
     if fields.document["model"] != "residual":
         return
     if fields.document.get("target", "views") != "body":
-        raise fields.wrong("target", f"is {_shown(fields.document.get('target', 'views'))}, not body (model residual)")
+        raise fields.wrong("target", f"is {shown(fields.document.get('target', 'views'))}, not body (model residual)")
     if fields.document["prototype"] != "body":
-        raise fields.wrong("prototype", f"is {_shown(fields.document['prototype'])}, not body (model residual)")
+        raise fields.wrong("prototype", f"is {shown(fields.document['prototype'])}, not body (model residual)")
 
 
 def _check_train(train: Any, where: str) -> None:
@@ -188,9 +171,9 @@ def _check_normalization(normalization: Any, where: str) -> None:
     fields = _Fields(normalization, where, "normalization")
     center, scale = fields.get("center"), fields.get("scale")
     if not isinstance(center, list) or len(center) != 3 or not all(_finite(value) for value in center):
-        raise fields.wrong("center", f"is {_shown(center)}, not three finite numbers (mm)")
+        raise fields.wrong("center", f"is {shown(center)}, not three finite numbers (mm)")
     if not _finite(scale) or scale <= 0:
-        raise fields.wrong("scale", f"is {_shown(scale)}, not a positive finite number (mm)")
+        raise fields.wrong("scale", f"is {shown(scale)}, not a positive finite number (mm)")
 
 
 def _check_record(run: Mapping[str, Any], where: str) -> None:

@@ -10,6 +10,12 @@ refusing a run of other data, another split, model config or softprop-data versi
 (``resume.py``). A time budget (``budget_minutes``) stops training between steps: it depends on
 the machine's load, so it is not reproducible. A fresh run writes nothing before its first
 checkpoint.
+
+``train`` opens the dataset once and hands the handle down: the resume check, both parts' headers,
+the body prototype's material and the KNN baseline's count read through it, and so do the
+items of a run without workers. With ``workers`` > 0 it is closed before the workers start, so no
+open handle is forked into them: each worker opens the file itself, as does validation, in the
+main process, once the workers run.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ import torch
 from softprop_data import __version__
 from softprop_data._atomic import check_output_folder, refuse_same_file
 from softprop_data.baselines.knn import knn_stored_floats
-from softprop_data.format.reader import open_dataset
+from softprop_data.format.reader import SoftPropDataset, open_dataset
 from softprop_data.models.checkpoint import (
     RUN_FILE,
     TRAINING_FRAMES_FILE,
@@ -81,14 +87,13 @@ def pick_device(name: str) -> torch.device:
     return device
 
 
-def _body_source(dataset_path: Path) -> dict[str, torch.Tensor]:
+def _body_source(dataset: SoftPropDataset) -> dict[str, torch.Tensor]:
     """The dataset's prototype material in normalised units, kept in checkpoints for ``bench``."""
-    with open_dataset(dataset_path) as dataset:
-        body, normalization = dataset.body, dataset.normalization
-        source = {"points": torch.from_numpy(normalization.to_normalized(body.prototype).astype(np.float32))}
-        if body.rest_shape is not None and body.rest_faces is not None:
-            source["vertices"] = torch.from_numpy(normalization.to_normalized(body.rest_shape).astype(np.float32))
-            source["faces"] = torch.from_numpy(np.asarray(body.rest_faces, dtype=np.int64))
+    body, normalization = dataset.body, dataset.normalization
+    source = {"points": torch.from_numpy(normalization.to_normalized(body.prototype).astype(np.float32))}
+    if body.rest_shape is not None and body.rest_faces is not None:
+        source["vertices"] = torch.from_numpy(normalization.to_normalized(body.rest_shape).astype(np.float32))
+        source["faces"] = torch.from_numpy(np.asarray(body.rest_faces, dtype=np.int64))
     return source
 
 
@@ -110,8 +115,12 @@ def prototype_points(kind: str, count: int, body_source: dict[str, torch.Tensor]
     return torch.from_numpy(make_prototype("body", count, body, Normalization(np.zeros(3), 1.0)))
 
 
-def _loaders(dataset_path: Path, split_path: Path, config: TrainConfig) -> tuple[FrameDataset, FrameDataset | None]:
+def _loaders(
+    dataset: SoftPropDataset, split_path: Path, config: TrainConfig
+) -> tuple[FrameDataset, FrameDataset | None]:
+    """The train and val parts, their headers read through ``dataset``, which their items read through too."""
     options: dict[str, Any] = {
+        "dataset": dataset,
         "image_size": config.image_size,
         "points_per_view": config.points,
         "seed": config.seed,
@@ -119,11 +128,11 @@ def _loaders(dataset_path: Path, split_path: Path, config: TrainConfig) -> tuple
         "truth": config.supervision == "truth",
         "clouds": config.supervision == "clouds",
     }
-    train_set = FrameDataset.from_split(dataset_path, split_path, "train", **options)
+    train_set = FrameDataset.from_split(dataset.path, split_path, "train", **options)
     if len(train_set) == 0:
         raise ModelError(f"{split_path}: the train part is empty; nothing to learn from")
     names = [part.name for part in read_manifest(split_path).parts]
-    val_set = FrameDataset.from_split(dataset_path, split_path, "val", **options) if "val" in names else None
+    val_set = FrameDataset.from_split(dataset.path, split_path, "val", **options) if "val" in names else None
     return train_set, (val_set if val_set is not None and len(val_set) > 0 else None)
 
 
@@ -193,23 +202,24 @@ def train(
     if not resume and (run_dir / RUN_FILE).exists():
         raise ModelError(f"{run_dir}: already holds a run; pass --resume to continue it, or choose a new folder")
     check_output_folder(run_dir / RUN_FILE)
-    stored = check_resumable(run_dir, dataset_path, split_path, config) if resume else None
-    if stored is not None and config.epochs is None and config.steps is None:  # the run's own length
-        own = TrainConfig.from_dict(stored["train"])
-        config = replace(config, epochs=own.epochs, steps=own.steps)
-    torch.manual_seed(config.seed)
-    device = pick_device(config.device)
-    train_set, val_set = _loaders(dataset_path, split_path, config)
-    try:
-        return _train(dataset_path, split_path, run_dir, config, stored, device, train_set, val_set, progress)
-    finally:
-        train_set.close()
-        if val_set is not None:
-            val_set.close()
+    with open_dataset(dataset_path) as dataset:  # the one handle, handed down (see the module's doc)
+        stored = check_resumable(run_dir, dataset, split_path, config) if resume else None
+        if stored is not None and config.epochs is None and config.steps is None:  # the run's own length
+            own = TrainConfig.from_dict(stored["train"])
+            config = replace(config, epochs=own.epochs, steps=own.steps)
+        torch.manual_seed(config.seed)
+        device = pick_device(config.device)
+        train_set, val_set = _loaders(dataset, split_path, config)
+        try:
+            return _train(dataset, split_path, run_dir, config, stored, device, train_set, val_set, progress)
+        finally:
+            train_set.close()
+            if val_set is not None:
+                val_set.close()
 
 
 def _train(
-    dataset_path: Path,
+    dataset: SoftPropDataset,
     split_path: Path,
     run_dir: Path,
     config: TrainConfig,
@@ -227,13 +237,18 @@ def _train(
     network = ShapeNetwork(model).to(device)
     optimizer = torch.optim.Adam(network.parameters(), lr=config.learning_rate)
     state = restore_last(run_dir, network, optimizer) if stored is not None else {}
-    body = state.get("body") or (_body_source(dataset_path) if config.prototype == "body" else {})
+    body = state.get("body") or (_body_source(dataset) if config.prototype == "body" else {})
     prototype = prototype_points(str(config.prototype), config.points, body).to(device)
-    run = stored if stored is not None else _fresh_run(dataset_path, split_path, train_set, config, network)
+    run = stored if stored is not None else _fresh_run(dataset.path, split_path, train_set, config, network)
     if "training_identity" not in run:  # a run written before 1.2, resumed on its own split (check_resumable)
         run["training_identity"] = training_identity(read_manifest(split_path))
     if "knn_stored_floats" not in run:
-        run["knn_stored_floats"] = _knn_stored_floats(dataset_path, train_set)
+        run["knn_stored_floats"] = _knn_stored_floats(dataset, train_set)
+    if config.workers > 0:  # the workers open the file themselves: let go of the handle before they start
+        for part in (train_set, val_set):
+            if part is not None:
+                part.close()
+        dataset.close()
     steps_per_epoch = math.ceil(len(train_set) / config.batch_size)
     eval_every = config.eval_every or steps_per_epoch
     loop = StepLoop(
@@ -289,7 +304,6 @@ def _environments(earlier: list[dict[str, Any]], step: int, device: torch.device
     return [*earlier, {"from_step": step, **here}]
 
 
-def _knn_stored_floats(dataset_path: Path, train_set: FrameDataset) -> int:
+def _knn_stored_floats(dataset: SoftPropDataset, train_set: FrameDataset) -> int:
     """What the KNN baseline would store for the same train part, to set the weights against."""
-    with open_dataset(dataset_path) as dataset:
-        return knn_stored_floats(dataset, [dataset.index_of(uid) for uid in train_set.frame_uids])
+    return knn_stored_floats(dataset, [dataset.index_of(uid) for uid in train_set.frame_uids])

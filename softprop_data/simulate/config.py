@@ -11,6 +11,7 @@ from typing import Any, Literal
 import numpy as np
 
 from softprop_data.errors import SoftPropError
+from softprop_data.limits import CAPS, cap_problem
 from softprop_data.simulate.bodies import BODIES
 from softprop_data.simulate.programmes import PROGRAMME_RULES, ROLES, ProgrammeRules, Role
 from softprop_data.simulate.render import KinectNoise
@@ -27,8 +28,8 @@ __all__ = [
 
 DEFAULT_IMAGE_SIZE = 64
 """Internal images are 64x64 by default: fast on a CPU, and the paper found 16x16 enough."""
-MIN_IMAGE_SIZE = 8
-MIN_DEPTH_SIZE = 16
+MIN_IMAGE_SIZE = int(CAPS["internal_image_side"].low)
+MIN_DEPTH_SIZE = int(CAPS["depth_side"].low)
 POSE_DECIMALS = 9
 """``portable_poses``: T_world_body is rounded to 1e-9 (mm, and unitless rotation entries) before anything uses
 it. The held toy's pose comes from sines, cosines and matrix products, whose last bits differ between CPUs
@@ -100,6 +101,7 @@ class SimulationConfig:
             raise SimulationError(
                 f"depth size {self.depth_size} is too small to render; use at least {MIN_DEPTH_SIZE}x{MIN_DEPTH_SIZE}"
             )
+        self._check_caps()
         if self.views not in (1, 2):
             raise SimulationError(f"views must be 1 or 2, not {self.views}")
         if self.generation not in (1, 2):
@@ -123,6 +125,15 @@ class SimulationConfig:
         if "interp" in self.roles and "train" not in self.roles:
             raise SimulationError("an interp session repeats a training session; give at least one train role")
         self._check_session_frames()
+
+    def _check_caps(self) -> None:
+        """The counts and sizes that size the work and the output, held to ``softprop_data.limits.CAPS``."""
+        sides = [("image_size", "internal_image_side", side) for side in self.image_size]
+        sides += [("depth_size", "depth_side", side) for side in self.depth_size]
+        for option, cap, value in [("frames", "frames", self.frames), ("sessions", "sessions", self.sessions), *sides]:
+            problem = cap_problem(value, cap)
+            if problem is not None:
+                raise SimulationError(f"{option} {value} {problem} (docs/reliability.md lists every cap)")
 
     def _check_session_frames(self) -> None:
         if not self.session_frames:

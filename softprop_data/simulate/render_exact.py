@@ -4,19 +4,43 @@ the internal cameras' shading and exposure, a view's shading."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from collections.abc import Sequence
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
+from softprop_data.simulate.bodies import TagSpec
+from softprop_data.simulate.meshes import TriangleMesh
 from softprop_data.simulate.tags import tag_colors
 
-if TYPE_CHECKING:
-    from softprop_data.simulate.render import FrameScene
-
-__all__ = ["cast_view", "exposed_inside", "shade_view"]
+__all__ = ["CastScene", "cast_view", "exposed_inside", "shade_view"]
 
 FloatArray = npt.NDArray[np.floating[Any]]
+
+
+class CastScene(Protocol):
+    """What these steps need of a frame's scene (``render.FrameScene`` is one): its meshes in geometry order, the
+    tags and where they sit, and Embree's cast. Only this, so that ``render`` imports this module, never back."""
+
+    @property
+    def meshes(self) -> Sequence[TriangleMesh]: ...
+    @property
+    def body(self) -> TriangleMesh: ...
+    @property
+    def tags(self) -> TagSpec | None: ...
+    @property
+    def tag_ids(self) -> list[int]: ...
+    @property
+    def tag_poses(self) -> list[FloatArray]: ...
+    @property
+    def tag_geometry(self) -> int: ...
+    @property
+    def occluder_geometry(self) -> int: ...
+    def cast(self, origins: FloatArray, directions: FloatArray) -> dict[str, npt.NDArray[Any]]:
+        """The hits of the rays (``geometry_ids``, ``primitive_ids`` and the rest of Open3D's answer)."""
+        ...
+
 
 VIEW_MARGIN_PX = 1.0  # Embree's float32 rays and triangles stray far less than a pixel
 PLANE_TOLERANCE = 1e-4  # and far less than this in barycentric coordinates on the curtain (1e-7 or so)
@@ -25,7 +49,7 @@ MOST_RAYS = 0.75  # where more of a view's rays than this may meet something els
 
 
 def cast_view(
-    scene: FrameScene,
+    scene: CastScene,
     origins: FloatArray,
     directions: FloatArray,
     intrinsics: FloatArray,
@@ -84,7 +108,7 @@ def cast_view(
 
 
 def exposed_inside(
-    scene: FrameScene,
+    scene: CastScene,
     colors: npt.NDArray[np.uint8],
     cameras: list[tuple[FloatArray, tuple[int, int], FloatArray]],
     rng: np.random.Generator,
@@ -124,7 +148,7 @@ def exposed_inside(
 
 
 def shade_view(
-    scene: FrameScene,
+    scene: CastScene,
     palette: FloatArray,
     geometry: npt.NDArray[np.int64],
     facing: npt.NDArray[Any],

@@ -2,18 +2,24 @@
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
-from builders import write_dataset
+from builders import SESSIONS, header, intrinsics, make_frames, rigid, write_dataset
 from click.testing import CliRunner
+from matplotlib.figure import Figure, SubFigure
 from matplotlib.image import imread
+from matplotlib.text import Text
 
 from softprop_data.cli import main
 from softprop_data.errors import OutputExistsError
 from softprop_data.figures import FigureError, plot_bench, show_frame
+from softprop_data.figures import frame as frame_module
+from softprop_data.format import DatasetWriter, InternalCamera
 from softprop_data.format.reader import open_dataset
 from softprop_data.scoring.submission import ALL_VIEWS, SubmissionInfo, SubmissionWriter
 from softprop_data.simulate import SimulationConfig, simulate
@@ -80,6 +86,69 @@ def test_a_view_without_point_colours_gets_a_3d_error_panel(tmp_path: Path) -> N
     drawn = show_frame(dataset, "s01/000001", tmp_path / "fig.svg", submission=submission, view="kinect1")
     assert drawn.error_panel == "3d"
     assert "<svg" in drawn.path.read_text()[:500]
+
+
+TOY_V2_CAMERAS = ["body", "arm_left", "arm_right", "leg_left", "leg_right", "head"]
+
+
+def write_many_camera_dataset(path: Path, names: list[str], size: tuple[int, int]) -> Path:
+    """A one-session dataset whose body carries one internal camera per name, of ``size`` pixels."""
+    given = header()
+    given["cameras"] = [
+        InternalCamera(name, intrinsics(*size), size, rigid(0.1 * index), np.zeros(5))
+        for index, name in enumerate(names)
+    ]
+    rng = np.random.default_rng(0)
+    frames = [
+        dataclasses.replace(
+            frame, images={name: rng.integers(0, 256, (size[1], size[0], 3), dtype=np.uint8) for name in names}
+        )
+        for frame in make_frames(0, 2, with_pose=False)
+    ]
+    with DatasetWriter(path, **given) as writer:
+        writer.write_session(SESSIONS[0], frames)
+    return path
+
+
+def drawn_titles(figure: Figure) -> list[Text]:
+    """Every title of the figure: its suptitle, its panels' suptitles and each axis' title."""
+    titles: list[Text] = [axis.title for axis in figure.get_axes() if axis.get_title()]
+    panels: list[Figure | SubFigure] = [figure]
+    while panels:
+        panel = panels.pop()
+        titles += [text for text in panel.texts if text.get_text() and text not in titles]
+        panels += panel.subfigs
+    return titles
+
+
+@pytest.mark.parametrize(
+    ("names", "size"),
+    [(TOY_V2_CAMERAS, (128, 128)), ([f"camera_{index:02d}_" + "x" * 54 for index in range(12)], (64, 48))],
+    ids=["toy-v2 six cameras", "twelve cameras with 64-character names"],
+)
+def test_no_two_titles_of_a_frame_figure_overlap_and_each_stays_on_the_figure(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, names: list[str], size: tuple[int, int]
+) -> None:
+    dataset = write_many_camera_dataset(tmp_path / "many.h5", names, size)
+    figures: list[Figure] = []
+    save = frame_module.save_figure
+    monkeypatch.setattr(
+        frame_module, "save_figure", lambda figure, *rest: (figures.append(figure), save(figure, *rest))[1]
+    )
+    show_frame(dataset, "s01/000000", tmp_path / "fig.png")
+    renderer = figures[0].canvas.get_renderer()  # type: ignore[attr-defined]
+    titles = drawn_titles(figures[0])
+    boxes = [title.get_window_extent(renderer) for title in titles]
+    assert sum(name in title.get_text().replace("\n", "") for title in titles for name in names) == len(names)
+    canvas = figures[0].bbox
+    for title, box in zip(titles, boxes, strict=True):
+        assert canvas.x0 <= box.x0 and box.x1 <= canvas.x1 and box.y1 <= canvas.y1, (
+            f"{title.get_text()!r} leaves the figure"
+        )
+    for first, second in itertools.combinations(range(len(titles)), 2):
+        assert not boxes[first].overlaps(boxes[second]), (
+            f"{titles[first].get_text()!r} overlaps {titles[second].get_text()!r}"
+        )
 
 
 @pytest.mark.parametrize(

@@ -11,6 +11,7 @@ import numpy as np
 
 from softprop_data.format import open_dataset
 from softprop_data.leaderboard.entries import Entry
+from softprop_data.leaderboard.viewer_data import encode_cloud
 from softprop_data.scoring import SubmissionInfo, SubmissionWriter
 from softprop_data.simulate import SimulationConfig, simulate
 from softprop_data.splits import make_split, write_manifest
@@ -84,6 +85,35 @@ def fake_floor(hausdorff: float, points: int | str = 10_000) -> dict[str, Any]:
     }
 
 
+def fake_viewer(hausdorff: float, points: int = 600, seed: int = 0) -> dict[str, Any]:
+    """A viewer of four frames: a 100 mm sphere as the truth and the same sphere squashed as the prediction."""
+    rng = np.random.default_rng(seed)
+    frames = []
+    for position, pick in enumerate(("worst", "worst", "worst", "median")):
+        truth = rng.normal(size=(points, 3))
+        truth = 100.0 * truth / np.linalg.norm(truth, axis=1, keepdims=True)
+        prediction = truth * np.array([1.0, 1.0, 1.0 - 0.2 * (4 - position) / 4])
+        gaps = np.abs(truth[:, 2] - prediction[:, 2])
+        frames.append(
+            {
+                "pick": pick,
+                "frame_uid": f"s08/{position:06d}",
+                "session_id": "s08",
+                "view": "kinect0",
+                "hausdorff_mm": hausdorff * (4 - position) / 4,
+                "points": {"truth": points, "prediction": points},
+                "camera": None,
+                "truth": encode_cloud(truth, gaps, seed + position),
+                "prediction": encode_cloud(prediction, gaps, seed + position + 10),
+            }
+        )
+    return {"metric": "hausdorff_mm", "frames": frames}
+
+
+V3_TOY = {"dataset": "sim-toy-seed32", "fingerprint": "3" * 64, "version": "softprop-metrics/1.1", "floor": 1.0}
+"""fake_entry's arguments for an entry on a toy-v3 board (give ``split``: toy-v3-interp or toy-v3-compose)."""
+
+
 def fake_entry(
     method: str,
     hausdorff: float,
@@ -95,19 +125,22 @@ def fake_entry(
     dataset: str = "toy",
     fingerprint: str = "f" * 64,
     split: str = "toy-session-0",
+    split_sha: str = "5" * 64,
     description: str = "",
     version: str = LEGACY,
     floor: float | None = None,
     board_floor: float | None = None,
     scored: str | None = None,
     visible: float | None = None,
+    reference: bool = False,
+    viewer: dict[str, Any] | None = None,
 ) -> Entry:
     """An entry with results shaped like the scorer's, for ranking and rendering without scoring.
 
     ``version`` ``CURRENT`` makes a 1.1 entry: ``hd95_mm``, a scoring fingerprint, the results' floor
     (``floor``: its mean Hausdorff, None where the dataset has no truth) and the board's floor row
     (``board_floor``). ``visible``: the mean visible Hausdorff (default: ``hausdorff``, as for a sheet
-    that the view sees whole).
+    that the view sees whole). ``reference`` and ``viewer`` (``fake_viewer``) make a format 1.2 entry.
     """
     results: dict[str, Any] = {
         "hausdorff_mm": _stats(hausdorff),
@@ -137,7 +170,7 @@ def fake_entry(
         dataset_name=dataset,
         dataset_fingerprint=fingerprint,
         split_name=split,
-        split_sha256="5" * 64,
+        split_sha256=split_sha,
         part="test",
         metric_version=version,
         package_version="0.1.0",
@@ -148,4 +181,6 @@ def fake_entry(
         results=results,
         scoring_fingerprint=None if version == LEGACY else SCORING_FINGERPRINT,
         board_floor=None if board_floor is None else fake_floor(board_floor),
+        reference=reference,
+        viewer=viewer,
     )

@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 from click.testing import CliRunner, Result
-from leaderboard.board_builders import CURRENT, Scene, fake_entry, make_scene, write_submission
+from leaderboard.board_builders import CURRENT, V3_TOY, Scene, fake_entry, fake_viewer, make_scene, write_submission
 
 from softprop_data.cli import main
+from softprop_data.leaderboard.entries import entry_file_name
 from softprop_data.leaderboard.public import export_public
 from softprop_data.leaderboard.render import write_board
 from softprop_data.leaderboard.store import LeaderboardStore
@@ -40,7 +42,9 @@ def test_submit_scores_the_predictions_and_stores_the_provenance(scene: Scene, t
     assert not shown["duplicate"] and shown["method"] == "shift2"
     assert 1.0 < shown["results"]["hausdorff_mm"]["median"] <= 2.0 + 1e-4
     assert shown["split_sha256"] == scene.split_sha and shown["metric_version"] == METRIC_VERSION
-    assert shown["version"] == "1.1.0" and shown["scoring_fingerprint"] == shown["results"]["scoring_fingerprint"]
+    assert shown["version"] == "1.2.0" and shown["scoring_fingerprint"] == shown["results"]["scoring_fingerprint"]
+    assert shown["reference"] is False  # only --reference makes a reference row
+    assert [frame["pick"] for frame in shown["viewer"]["frames"]] == ["worst", "worst", "worst", "median"]
     assert shown["board_floor"] is None and shown["results"]["floor"] is None  # the scene carries no truth
     assert shown["dataset_name"] == "sim-balloon-seed1" and len(shown["dataset_fingerprint"]) == 64
     assert shown["runtime_ms_per_frame"] == 1.5 and shown["hardware"] == "cpu"
@@ -65,7 +69,7 @@ def test_a_results_file_is_not_accepted_as_a_submission(scene: Scene, tmp_path: 
     assert not (tmp_path / "lb.sqlite").exists()  # a refused submission leaves no new store behind
 
 
-def test_submit_with_hidden_labels_scores_like_the_full_file(scene: Scene, tmp_path: Path) -> None:
+def test_submit_with_hidden_labels_scores_and_keeps_the_frames_like_the_full_file(scene: Scene, tmp_path: Path) -> None:
     public, labels = tmp_path / "public.h5", tmp_path / "labels.h5"
     export_public(scene.dataset, scene.split, public, labels)
     submission = write_submission(scene, tmp_path / "p.h5", 2.0)
@@ -76,6 +80,7 @@ def test_submit_with_hidden_labels_scores_like_the_full_file(scene: Scene, tmp_p
     )
     assert hidden.exit_code == 0, hidden.output
     assert json.loads(hidden.output)["results"] == json.loads(full.output)["results"]
+    assert json.loads(hidden.output)["viewer"] == json.loads(full.output)["viewer"]  # the hidden clouds, as scored
 
 
 def test_show_ranks_best_first_and_json_lists_methods_with_scores(scene: Scene, tmp_path: Path) -> None:
@@ -127,10 +132,14 @@ def test_every_user_string_is_escaped_in_the_page_and_the_markdown(tmp_path: Pat
     assert SCRIPT not in readme and "&lt;script&gt;" in readme
 
 
-def test_the_page_is_self_contained(tmp_path: Path) -> None:
-    write_board([fake_entry("knn", 5.0)], tmp_path)
+def test_the_page_needs_nothing_from_outside_its_folder(tmp_path: Path) -> None:
+    viewer = fake_entry("mine", 5.0, split="toy-v3-interp", viewer=fake_viewer(10.0), **V3_TOY)
+    write_board([fake_entry("knn", 5.0), viewer], tmp_path)
     page = (tmp_path / "index.html").read_text()
-    assert "http" not in page and "src=" not in page and "<link" not in page and "<svg" in page
+    assert "http" not in page and "<link" not in page and "<svg" in page and "fetch(" not in page
+    sources = re.findall(r'src="([^"]*)"', page)  # only the viewers' data files beside it, by <script src>
+    assert sources == [f"viewers/{entry_file_name(viewer).removesuffix('.json')}.js"]
+    assert all((tmp_path / source).is_file() for source in sources)
 
 
 def test_rendering_an_unchanged_store_changes_no_file(tmp_path: Path) -> None:
@@ -190,7 +199,8 @@ def test_render_and_show_rank_1_1_boards_by_visible_hausdorff_and_1_0_boards_by_
             )
     rendered = CliRunner().invoke(main, ["leaderboard", "render", "-o", str(tmp_path / "site"), "--store", str(store)])
     assert rendered.exit_code == 0, rendered.output
-    current, legacy = (tmp_path / "site" / "README.md").read_text().split("\n## ")[1:]
+    boards = (tmp_path / "site" / "README.md").read_text().split("\n### ")[1:]
+    legacy, current = (next(board for board in boards if version in board.split("\n")[0]) for version in ("1.0", "1.1"))
     assert "ranked by `visible_hausdorff_mm.mean`" in current and current.index("| 1 | body |") < current.index("sheet")
     assert "ranked by `hausdorff_mm.mean`" in legacy and legacy.index("| 1 | sheet |") < legacy.index("body")
     assert "| Visible Hausdorff mean (mm) | Hausdorff mean (mm) |" in current  # the ranking column first

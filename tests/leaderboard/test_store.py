@@ -117,7 +117,9 @@ def _as_version_2(path: Path) -> None:
     """Turn a new store back into the layout of schema version 2 (before softprop-metrics/1.1), keeping its rows."""
     connection = sqlite3.connect(path)
     names = [row[1] for row in connection.execute("PRAGMA table_info(entries)")]
-    kept = [name for name in names if name not in ("scoring_fingerprint", "board_floor_json")]
+    kept = [
+        name for name in names if name not in ("scoring_fingerprint", "board_floor_json", "reference", "viewer_json")
+    ]
     columns = ", ".join(kept)
     connection.executescript(
         f"""
@@ -147,7 +149,7 @@ def test_a_store_of_1_0_entries_is_migrated_and_then_takes_the_1_1_entry_of_the_
         store.add(fake_entry("knn", 5.0))
     _as_version_2(path)
     with LeaderboardStore(path) as store:
-        assert store.schema_version == SCHEMA_VERSION == 3
+        assert store.schema_version == SCHEMA_VERSION == 4
         rescored = store.add(fake_entry("knn", 6.0, version=CURRENT, floor=1.0, board_floor=1.5))
         assert not rescored.duplicate  # the same predictions under 1.1: another board, another entry
         assert store.add(fake_entry("knn", 6.0, version=CURRENT)).duplicate

@@ -78,20 +78,24 @@ def test_show_by_a_metric_that_1_0_lacks_says_so_on_the_1_0_board(store: Path) -
     assert [item["method"] for item in shown if item["dataset"] == "toy" and item["rank"]] == ["knn", "deepsoro"]
 
 
-def test_the_rendered_page_shows_1_1_boards_first_the_floor_outside_the_ranking_and_labels_1_0(tmp_path: Path) -> None:
+def test_the_rendered_page_puts_1_0_boards_under_legacy_the_floor_outside_the_ranking_and_labels_1_0(
+    tmp_path: Path,
+) -> None:
     write_board(BOARD, tmp_path)
     readme = (tmp_path / "README.md").read_text()
-    headings = [line for line in readme.splitlines() if line.startswith("## ")]
-    assert [heading.endswith(CURRENT) for heading in headings] == [True, True, False]
-    legacy_board = readme[readme.index(headings[2]) :]
+    groups = [line for line in readme.splitlines() if line.startswith("## ")]
+    assert groups == ["## legacy", "## other", "## How the numbers are made"]  # no preset here: legacy, then other
+    headings = [line for line in readme.splitlines() if line.startswith("### ")]
+    assert [heading.endswith(CURRENT) for heading in headings] == [False, True, True]
+    legacy_board = readme[readme.index(headings[0]) : readme.index(headings[1])]
     escaped = LEGACY_LABEL.replace("_", "\\_")  # Markdown shows legacy_deepsoro as it is
     assert f"**{escaped}**" in legacy_board and FLOOR_LABEL not in legacy_board
-    truth_board = readme[readme.index(headings[1]) : readme.index(headings[2])]
+    truth_board = readme[readme.index(headings[2]) : readme.index(groups[-1])]
     assert f"| — | *{FLOOR_LABEL}* | — | 1.250 |" in truth_board and "HD95 mean (mm)" in truth_board
-    assert f"**{NO_TRUTH}**" in readme[: readme.index(headings[1])]
+    assert f"**{NO_TRUTH}**" in readme[readme.index(headings[1]) : readme.index(headings[2])]
     page = (tmp_path / "index.html").read_text()
-    assert page.count('<tfoot><tr class="floor">') == 1 and page.count('<line class="floor"') == 1
-    assert page.index(f"toy / toy-session-0 · {CURRENT}") < page.index(f"toy / toy-session-0 · {LEGACY}")
+    assert page.count('<tfoot><tr class="floor reference">') == 1 and page.count('<line class="floor"') == 1
+    assert page.index(f"toy / toy-session-0 · {LEGACY}") < page.index(f"toy / toy-session-0 · {CURRENT}")
     assert f'<p class="note">{LEGACY_LABEL}</p>' in page and f'<p class="note">{NO_TRUTH}</p>' in page
 
 

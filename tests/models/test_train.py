@@ -212,10 +212,52 @@ def test_a_ctrl_c_that_stops_train_at_once_says_whether_the_run_folder_keeps_a_c
     monkeypatch.setattr(training, "train", interrupted)
     arguments = ["train", str(tiny["dataset"]), "--split", str(tiny["split"]), "-o", str(tmp_path / "run")]
     before = CliRunner().invoke(main, arguments)  # before the first checkpoint
-    assert before.exit_code == 130 and "interrupted at once; nothing was written" in before.output
+    assert before.exit_code == 130 and "before the first checkpoint; nothing was written" in before.output
     (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "training_frames.json").write_text("{}")
+    early = CliRunner().invoke(main, arguments)  # between the first save's frame list and its last.pt
+    assert early.exit_code == 130 and "training_frames.json stay, but no last.pt to resume from" in early.output
     (tmp_path / "run" / "last.pt").write_bytes(b"a checkpoint")
     after = CliRunner().invoke(main, arguments)
     assert after.exit_code == 130
-    assert "keeps its last checkpoint; continue with --resume" in after.output
+    assert "last.pt stands" in after.output and "the same train command and --resume" in after.output
     assert "nothing was written" not in after.output
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", [0, 1])
+def test_train_opens_the_dataset_once_and_no_open_handle_reaches_the_workers(
+    tiny: dict[str, Any], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, workers: int
+) -> None:
+    """The resume check, both parts, the body prototype and the KNN count read through one handle; with workers,
+    it is closed before they start, and validation (in this process) opens the file once more after them."""
+    from softprop_data.format.reader import SoftPropDataset
+    from softprop_data.models.loop import StepLoop
+
+    split = tmp_path / "split.json"
+    write_manifest(make_split(tiny["dataset"], "random", ratio=(2.0, 1.0), val_ratio=0.25, leakage=False), split)
+    opened: list[SoftPropDataset] = []
+    open_at_workers_start: list[bool] = []
+    real_init, real_epoch = SoftPropDataset.__init__, StepLoop._epoch
+
+    def counted(self: SoftPropDataset, path: Path, file: Any) -> None:
+        real_init(self, path, file)
+        if path == tiny["dataset"]:
+            opened.append(self)
+
+    def epoch(self: StepLoop, interrupts: Any) -> bool:
+        open_at_workers_start.append(any(dataset.file.id.valid for dataset in opened))
+        return real_epoch(self, interrupts)
+
+    monkeypatch.setattr(SoftPropDataset, "__init__", counted)
+    monkeypatch.setattr(StepLoop, "_epoch", epoch)
+    config = TrainConfig(**{**TINY.__dict__, "epochs": None, "steps": 2, "prototype": "body", "workers": workers})
+    train(tiny["dataset"], split, tmp_path / "run", config)
+    assert len(opened) == 1 + workers  # with a worker, validation reopens it here once the worker runs
+    assert set(open_at_workers_start) == {workers == 0}  # shared without workers, closed before they fork
+    opened.clear()
+    resumed = train(
+        tiny["dataset"], split, tmp_path / "run", TrainConfig(**{**config.__dict__, "steps": 3}), resume=True
+    )
+    assert resumed["step"] == 3 and len(opened) == 1 + workers
+    assert not any(dataset.file.id.valid for dataset in opened)  # and it is closed at the end

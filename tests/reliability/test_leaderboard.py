@@ -495,7 +495,7 @@ def _legacy_entry_claiming_1_1(document: dict[str, Any]) -> None:
         (_set("metric_version", "softprop-metrics/1.0"), ["a 1.1 entry needs softprop-metrics/1.1", "re-score"]),
         (_legacy_entry_claiming_1_1, ["format 1.0.0 holds softprop-metrics/1.0 results only"]),
         (_set("scoring_fingerprint", "d" * 64), ["field scoring_fingerprint", "is not the results'"]),
-        (_set("version", "1.2.0"), ["entry format version '1.2.0'", "upgrade softprop-data"]),
+        (_set("version", "1.3.0"), ["entry format version '1.3.0'", "upgrade softprop-data"]),
         (_set("board_floor", {"points": 10000}), ["field board_floor"]),
     ],
 )

@@ -27,8 +27,6 @@ from softprop_data.scoring.score import score_submission
 from softprop_data.simulate import SimulationConfig, simulate
 from softprop_data.splits import make_split, manifest_sha256, write_manifest
 
-IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
-
 
 def strict_json(text: str) -> Any:
     """Parse ``text`` refusing NaN and Infinity, as any strict JSON parser does."""
@@ -150,8 +148,7 @@ def test_score_and_baseline_outputs_under_a_file_are_refused_before_any_work(sco
     refused(baseline, exit_code=1, names=[blocker], inputs=inputs)
 
 
-@pytest.mark.skipif(IS_ROOT, reason="root writes into read-only folders: permissions do not bite")
-def test_an_output_in_a_read_only_folder_is_one_line(dataset_path: Path, tmp_path: Path) -> None:
+def test_an_output_in_a_read_only_folder_is_one_line_for_root_too(dataset_path: Path, tmp_path: Path) -> None:
     locked = tmp_path / "locked"
     locked.mkdir()
     locked.chmod(0o555)
