@@ -58,6 +58,7 @@ NETWORKS: dict[str, dict[str, Any]] = {
     "deepsoro-body-truth": {"model": "deepsoro", "prototype": "body", "target": "body", "supervision": "truth"},
     "residual-clouds": {"model": "residual", "target": "body"},
     "residual-truth": {"model": "residual", "target": "body", "supervision": "truth"},
+    "residual-truth-lr1e-3": {"model": "residual", "target": "body", "supervision": "truth", "learning_rate": 1e-3},
 }
 Row = dict[str, Any]
 
@@ -217,7 +218,7 @@ def curve_rows(diagnosis: Diagnosis, network: str, steps: int, counts: Sequence[
         sampled = train_sample(diagnosis, sessions, sample)  # scored as the test part of a manifest of their own
         evaluation = diagnosis.manifest(f"{name}-train", [uid for uid in uids if uid not in set(sampled)], sampled)
         run_dir = diagnosis.work / name
-        config = TrainConfig(**TRAIN_OPTIONS, **NETWORKS[network], steps=steps, eval_every=max(1, steps // 10))
+        config = TrainConfig(**{**TRAIN_OPTIONS, **NETWORKS[network]}, steps=steps, eval_every=max(1, steps // 10))
         started = time.perf_counter()
         run = train(diagnosis.dataset, split, run_dir, config, resume=(run_dir / "run.json").exists())
         seconds = time.perf_counter() - started
