@@ -93,8 +93,8 @@ def _frame(pick: Pick, prediction: Any, truth: Any, rotation: Any) -> dict[str, 
         "hausdorff_mm": pick.hausdorff_mm,
         "points": {"truth": len(gt), "prediction": len(pred)},
         "camera": None if rotation is None else [float(value) for value in np.asarray(rotation).reshape(-1)],
-        "truth": encode_cloud(gt, nearest_distances(gt, pred), seed),
-        "prediction": encode_cloud(pred, nearest_distances(pred, gt), seed + 1),
+        "truth": encode_cloud(gt, nearest_distances(gt, pred), seed, f"frame {pick.frame_uid}, truth"),
+        "prediction": encode_cloud(pred, nearest_distances(pred, gt), seed + 1, f"frame {pick.frame_uid}, prediction"),
     }
 
 

@@ -45,6 +45,10 @@ _INTERP = BoardTest(
     "programme of its own, the paper's question.",
     "the-v3-presets",
 )
+_BALLOON_COMPOSE = (
+    "Held-out combinations: squeezes across the balloon from opposite quadrants, where training keeps its contacts "
+    "on one half."
+)  # v3's compose sessions follow v2's rules
 BOARD_TESTS: dict[tuple[str, str], BoardTest] = {
     ("toy-v1", "official"): _V1,
     ("balloon-v1", "official"): _V1,
@@ -54,8 +58,7 @@ BOARD_TESTS: dict[tuple[str, str], BoardTest] = {
         "what-a-test-session-holds-out",
     ),
     ("balloon-v2", "official"): BoardTest(
-        "Held-out combinations: squeezes across the balloon from opposite quadrants, where training keeps its "
-        "contacts on one half.",
+        _BALLOON_COMPOSE,
         "what-a-test-session-holds-out",
     ),
     ("finger-v2", "official"): BoardTest(
@@ -71,8 +74,7 @@ BOARD_TESTS: dict[tuple[str, str], BoardTest] = {
     ),
     ("balloon-v3", "interp"): _INTERP,
     ("balloon-v3", "compose"): BoardTest(
-        "Held-out combinations: squeezes across the balloon from opposite quadrants, where training keeps its "
-        "contacts on one half.",
+        _BALLOON_COMPOSE,
         "the-v3-presets",
     ),
     ("finger-v3", "interp"): _INTERP,

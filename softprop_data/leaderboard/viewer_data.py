@@ -56,17 +56,24 @@ def _encode(values: npt.NDArray[Any]) -> str:
     return base64.b64encode(np.ascontiguousarray(values).tobytes()).decode("ascii")
 
 
-def encode_cloud(points: npt.ArrayLike, distances: npt.ArrayLike, seed: int) -> dict[str, Any]:
+def encode_cloud(points: npt.ArrayLike, distances: npt.ArrayLike, seed: int, where: str) -> dict[str, Any]:
     """A cloud's stored form: at most ``MAX_POINTS`` of its points (a seeded draw, kept in order), quantised.
 
-    ``distances`` are each point's distance in mm to the other (whole) cloud. Refuses non-finite input.
+    ``distances`` are each point's distance in mm to the other (whole) cloud; ``where`` names the cloud (frame id
+    and side) in a refusal. Refuses empty or non-finite input.
     """
     cloud = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     spread = np.asarray(distances, dtype=np.float64).reshape(-1)
     if len(cloud) == 0 or len(cloud) != len(spread):
-        raise EntryError(f"a viewer cloud needs one distance per point, got {len(cloud)} points, {len(spread)}")
+        raise EntryError(
+            f"{where}: a viewer cloud needs at least one point and one distance per point, got {len(cloud)} points "
+            f"and {len(spread)} distances; check the frame's cloud in the submission and the dataset"
+        )
     if not (np.isfinite(cloud).all() and np.isfinite(spread).all()):
-        raise EntryError("a viewer cloud has non-finite points or distances; score the submission to find the frame")
+        raise EntryError(
+            f"{where}: the viewer cloud has non-finite points or distances; "
+            "score the submission to see the frame's values, and submit finite points"
+        )
     if len(cloud) > MAX_POINTS:
         keep = np.sort(np.random.default_rng(seed).choice(len(cloud), MAX_POINTS, replace=False))
         cloud, spread = cloud[keep], spread[keep]

@@ -103,8 +103,8 @@ def fake_viewer(hausdorff: float, points: int = 600, seed: int = 0) -> dict[str,
                 "hausdorff_mm": hausdorff * (4 - position) / 4,
                 "points": {"truth": points, "prediction": points},
                 "camera": None,
-                "truth": encode_cloud(truth, gaps, seed + position),
-                "prediction": encode_cloud(prediction, gaps, seed + position + 10),
+                "truth": encode_cloud(truth, gaps, seed + position, "truth"),
+                "prediction": encode_cloud(prediction, gaps, seed + position + 10, "prediction"),
             }
         )
     return {"metric": "hausdorff_mm", "frames": frames}

@@ -248,5 +248,6 @@ def test_the_published_leaderboard_keeps_its_budgets() -> None:
 
 
 def test_a_viewer_cloud_of_non_finite_points_is_refused_before_it_is_stored() -> None:
-    with pytest.raises(EntryError, match="non-finite"):
-        viewer_data.encode_cloud([[0.0, 0.0, np.nan]], [1.0], seed=0)
+    with pytest.raises(EntryError, match="non-finite") as refused:
+        viewer_data.encode_cloud([[0.0, 0.0, np.nan]], [1.0], seed=0, where="frame s09/000053, truth")
+    assert str(refused.value).startswith("frame s09/000053, truth: ")
