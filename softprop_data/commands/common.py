@@ -23,6 +23,7 @@ __all__ = [
     "NEW_FILE",
     "OUTPUT_FILE",
     "OUTPUT_FOLDER",
+    "STORE_DEFAULT",
     "capped",
     "capped_list",
     "count_option",
@@ -39,6 +40,7 @@ __all__ = [
     "progress",
     "seed_option",
     "split_option",
+    "store_option",
     "workers_option",
 ]
 
@@ -60,6 +62,18 @@ OUTPUT_FOLDER = output_path(file_okay=False)
 def json_option(help: str) -> Callable[[F], F]:
     """``--json``: print a JSON object for scripts instead of text (bound to ``as_json``)."""
     return click.option("--json", "as_json", is_flag=True, help=help)
+
+
+STORE_DEFAULT = "leaderboard/leaderboard.sqlite"
+"""The leaderboard store, relative to the current directory (``leaderboard.DEFAULT_STORE``)."""
+
+
+def store_option(help: str | None = None, *, written: bool = False) -> Callable[[F], F]:
+    """``--store PATH``: the leaderboard store; ``written``: an output, made with its folder when missing."""
+    where = "The SQLite store (relative to the current directory)"
+    text = help or (f"{where}; made with its folder when missing." if written else f"{where}.")
+    kind = OUTPUT_FILE if written else NEW_FILE
+    return click.option("--store", type=kind, default=STORE_DEFAULT, show_default=True, help=text)
 
 
 def overwrite_option(help: str = "Replace OUTPUT if it exists.") -> Callable[[F], F]:

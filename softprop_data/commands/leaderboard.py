@@ -1,14 +1,14 @@
-"""Commands: ``leaderboard submit|show|render|import`` and ``export-public`` (hidden test labels)."""
+"""Commands: ``leaderboard submit|show|render|import|mark-reference`` and ``export-public`` (hidden test labels)."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from softprop_data.commands.common import (
     INPUT_FILE,
-    NEW_FILE,
     OUTPUT_FILE,
     OUTPUT_FOLDER,
     json_option,
@@ -17,26 +17,16 @@ from softprop_data.commands.common import (
     print_json,
     progress,
     split_option,
+    store_option,
     workers_option,
 )
+from softprop_data.commands.leaderboard_marks import mark_reference_command
+
+if TYPE_CHECKING:
+    from softprop_data.leaderboard.entries import Entry
 
 __all__ = ["COMMANDS"]
 
-_STORE_DEFAULT = "leaderboard/leaderboard.sqlite"
-_store_option = click.option(
-    "--store",
-    type=NEW_FILE,
-    default=_STORE_DEFAULT,
-    show_default=True,
-    help="The SQLite store (relative to the current directory).",
-)
-_written_store_option = click.option(
-    "--store",
-    type=OUTPUT_FILE,
-    default=_STORE_DEFAULT,
-    show_default=True,
-    help="The SQLite store (relative to the current directory); made with its folder when missing.",
-)
 _metric_option = click.option(
     "--metric",
     help="NAME.STATISTIC to rank every board by (lower is better, higher for fscore/precision/recall). "
@@ -46,7 +36,7 @@ _metric_option = click.option(
 
 @click.group("leaderboard")
 def leaderboard() -> None:
-    """Rank re-scored submissions: submit, show, render the published pages, import them back."""
+    """Rank re-scored submissions: submit, show, render the published pages, import them back, mark reference rows."""
 
 
 @leaderboard.command("submit")
@@ -62,8 +52,12 @@ def leaderboard() -> None:
 )
 @part_option("The split part to score.")
 @workers_option("Scoring threads.")
-@_written_store_option
-@json_option("Print the stored entry as JSON.")
+@store_option(written=True)
+@json_option(
+    "Print the stored entry as JSON, with id and duplicate; its viewer's clouds are left out (the store and "
+    "render's viewers/*.js hold them): per frame its pick, uid, session, view, Hausdorff and points per side, "
+    "and the viewer data's bytes and sha256."
+)
 def submit_command(
     dataset: Path,
     split_path: Path,
@@ -82,6 +76,7 @@ def submit_command(
 
     The entry keeps its three worst test frames and its median one, downsampled, for the page's viewer.
     """
+    from softprop_data.leaderboard.entries import entry_summary
     from softprop_data.leaderboard.ranking import default_metric, metric_value
     from softprop_data.leaderboard.submit import submit
 
@@ -103,7 +98,7 @@ def submit_command(
     )
     entry = added.entry
     if as_json:
-        print_json({"id": added.entry_id, "duplicate": added.duplicate, **entry.to_dict()})
+        print_json({"id": added.entry_id, "duplicate": added.duplicate, **entry_summary(entry)})
     elif added.duplicate:
         click.echo(
             f"{submission}: already on the board as entry {added.entry_id} ({entry.method}, "
@@ -123,15 +118,18 @@ def submit_command(
 @click.option("--dataset", help="Only this dataset (its name or a fingerprint prefix).")
 @click.option("--split", help="Only this split (its name or a sha256 prefix).")
 @_metric_option
-@_store_option
+@store_option()
 @json_option("Print a list of entries, best first, with their scores.")
 def show(dataset: str | None, split: str | None, metric: str | None, store: Path, as_json: bool) -> None:
     """Print the ranked boards, one per dataset, split, part and metric version (ties: docs/leaderboard.md).
 
-    The store is only read. Each board shows its floor row (the oracle, never ranked) or says why it
-    has none; 1.0 boards are labelled. An entry that breaks the entry schema is left out of the
-    boards, with one warning line for each.
+    The store is only read. The boards come in the page's groups: v3 first, then v2, legacy (v1 and
+    every softprop-metrics/1.0 board), other; reference rows say "(reference)" after the method. Each
+    board shows its floor row (the oracle, never ranked) or says why it has none; 1.0 boards are
+    labelled. An entry that breaks the entry schema is left out of the boards, with one warning line
+    for each. --json keeps the ranking's order (newest metric version first).
     """
+    from softprop_data.leaderboard.groups import grouped
     from softprop_data.leaderboard.ranking import boards
     from softprop_data.leaderboard.store import read_store
     from softprop_data.leaderboard.versions import FLOOR_LABEL
@@ -145,7 +143,7 @@ def show(dataset: str | None, split: str | None, metric: str | None, store: Path
         return
     if not made:
         click.echo(f"{store}: no entries" + (" match" if dataset or split else ""))
-    for board in made:
+    for board in (board for group in grouped(made) for board in group.boards):
         click.echo(f"{board.title} (dataset {board.dataset_fingerprint[:12]}…, split {board.split_sha256[:12]}…)")
         for note in (board.version_label, board.metric_note, board.floor_note):
             if note:
@@ -154,7 +152,7 @@ def show(dataset: str | None, split: str | None, metric: str | None, store: Path
         for ranked in board.ranked:
             chamfer = ranked.entry.results.get("chamfer_mm", {}).get("mean")
             rank = "—" if ranked.rank is None else str(ranked.rank)
-            row = f"  {rank:>4}  {ranked.entry.method[:27]:<28}{_number(ranked.value):>26}{_number(chamfer):>18}"
+            row = f"  {rank:>4}  {_method(ranked.entry):<28}{_number(ranked.value):>26}{_number(chamfer):>18}"
             click.echo(f"{row}  {ranked.entry.authors}")
         if board.floor is not None:
             chamfer = board.floor_value("chamfer_mm.mean")
@@ -163,6 +161,12 @@ def show(dataset: str | None, split: str | None, metric: str | None, store: Path
 
 def _number(value: float | None) -> str:
     return "—" if value is None else f"{value:.4f}"
+
+
+def _method(entry: Entry) -> str:
+    """The method in show's column (27 characters), a reference row's with " (reference)" kept whole."""
+    mark = " (reference)" if entry.reference else ""
+    return entry.method[: 27 - len(mark)] + mark
 
 
 @leaderboard.command("render")
@@ -175,7 +179,7 @@ def _number(value: float | None) -> str:
     help="Folder for README.md, index.html, entries/ and viewers/.",
 )
 @_metric_option
-@_store_option
+@store_option()
 @overwrite_option("Replace README.md, index.html, entries/ and viewers/ even where render did not write them.")
 def render(output: Path, metric: str | None, store: Path, overwrite: bool) -> None:
     """Write README.md, index.html, one entries/*.json per entry and its viewers/*.js (the store is only read).
@@ -197,7 +201,7 @@ def render(output: Path, metric: str | None, store: Path, overwrite: bool) -> No
 @leaderboard.command("import")
 @click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--replace", is_flag=True, help="Delete the store's entries first: it then holds exactly FOLDER's.")
-@_written_store_option
+@store_option(written=True)
 @json_option("Print the counts as JSON.")
 def import_command(folder: Path, replace: bool, store: Path, as_json: bool) -> None:
     """Rebuild the store from published entries/*.json (a maintainer's tool; submissions go through submit)."""
@@ -250,5 +254,7 @@ def export_public_command(
         f"(dataset {written.dataset_fingerprint[:12]}…)"
     )
 
+
+leaderboard.add_command(mark_reference_command)
 
 COMMANDS: list[click.Command] = [leaderboard, export_public_command]

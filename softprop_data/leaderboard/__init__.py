@@ -5,11 +5,11 @@
 ``boards`` ranks, one board per dataset, split, part and metric version (``versions``: 1.0 entries
 keep their version and never share a board with 1.1 ones; a board with truth shows its floor row);
 ``submit`` also stores each entry's viewer frames (``frames``, ``viewer_data``) and, with
-``reference``, marks a reference row; ``write_board`` renders README.md, index.html (``page``: the
-boards in their groups, ``groups``, with a Canvas 2D viewer per entry, ``viewers``), entries/*.json
-and viewers/*.js into a folder it owns only those files of (``published``); ``import_entries``
-rebuilds a store from those entries; ``export_public`` writes a dataset without its test clouds and
-the hidden labels apart.
+``reference``, marks a reference row (``marks.mark_reference`` marks one already stored);
+``write_board`` renders README.md, index.html (``page``: the boards in their groups, ``groups``, with
+a Canvas 2D viewer per entry, ``viewers``), entries/*.json and viewers/*.js into a folder it owns
+only those files of (``published``); ``import_entries`` rebuilds a store from those entries;
+``export_public`` writes a dataset without its test clouds and the hidden labels apart.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ format ``softprop-leaderboard-entry``); ``leaderboard import`` reads those files
 the metric version it was scored with: ``softprop-metrics/1.0`` entries are format 1.0.0
 (``schemas/leaderboard-entry-1.0.json``), later ones format 1.1.0 (``-1.1.json``), which adds the
 ``scoring_fingerprint`` and the board's floor row (``board_floor``); see ``versions``. A reference row
-(``reference``, set by ``leaderboard submit --reference``) or an entry with its viewer frames
+(``reference``, set by ``leaderboard submit --reference`` or ``mark-reference``) or an entry with its viewer frames
 (``viewer``, ``viewer_data``) is format 1.2.0 (``-1.2.json``); an entry with neither stays 1.1.0. Each
 is checked against its own version's schema, a viewer's arrays beside it (``viewer_data.check_viewer``).
 Published files are strict JSON: a NaN score is ``null``.
@@ -28,10 +28,18 @@ from softprop_data.leaderboard.versions import (
     entry_version,
     is_legacy,
 )
-from softprop_data.leaderboard.viewer_data import check_viewer
+from softprop_data.leaderboard.viewer_data import check_viewer, viewer_summary
 from softprop_data.textio import dumps_strict, load_json, to_strict_json
 
-__all__ = ["ENTRY_FORMAT", "Entry", "EntryIdentity", "entry_file_name", "entry_text", "read_entry_file"]
+__all__ = [
+    "ENTRY_FORMAT",
+    "Entry",
+    "EntryIdentity",
+    "entry_file_name",
+    "entry_summary",
+    "entry_text",
+    "read_entry_file",
+]
 
 ENTRY_FORMAT = "softprop-leaderboard-entry"
 ENTRY_VERSION = "1.1.0"
@@ -79,7 +87,7 @@ class Entry:
     results: Mapping[str, Any] = field(repr=False)
     scoring_fingerprint: str | None = None  # format 1.1: what score read, as results.json says
     board_floor: Mapping[str, Any] | None = field(default=None, repr=False)  # format 1.1: the board's floor row
-    reference: bool = False  # format 1.2: a reference row (leaderboard submit --reference), never by its name
+    reference: bool = False  # format 1.2: a reference row (submit --reference, mark-reference), never by name
     viewer: Mapping[str, Any] | None = field(default=None, repr=False)  # format 1.2: the frames behind the numbers
 
     @property
@@ -219,6 +227,14 @@ def entry_file_name(entry: Entry) -> str:
 def entry_text(entry: Entry) -> str:
     """The canonical JSON of a published entry: sorted keys, so reviews show real changes only."""
     return dumps_strict(entry.to_dict(), indent=2, sort_keys=True) + "\n"
+
+
+def entry_summary(entry: Entry) -> dict[str, Any]:
+    """The entry as ``to_dict`` has it, its viewer's clouds left out (``viewer_summary``): for ``submit --json``."""
+    document = entry.to_dict()
+    if document.get("viewer") is not None:
+        document["viewer"] = viewer_summary(document["viewer"])
+    return document
 
 
 def read_entry_file(path: Path) -> Entry:

@@ -23,7 +23,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from softprop_data.leaderboard.entries import Entry
+from softprop_data.leaderboard.entries import Entry, entry_file_name
 from softprop_data.leaderboard.errors import LeaderboardError
 from softprop_data.leaderboard.versions import (
     FLOOR_LABEL,
@@ -165,6 +165,7 @@ class Board:
             "package_version": entry.package_version,
             "submission_sha256": entry.submission_sha256,
             "submitted_utc": entry.submitted_utc,
+            "entry_file": entry_file_name(entry),
         }
 
 

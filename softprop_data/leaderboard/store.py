@@ -63,6 +63,8 @@ DEFAULT_STORE = Path("leaderboard") / "leaderboard.sqlite"
 _T = TypeVar("_T")
 
 _ROW_REMEDY = "rebuild the store from the published entries/ with softprop-data leaderboard import --replace"
+_IDENTITY = "submission_sha256 = ? AND dataset_fingerprint = ? AND split_sha256 = ? AND part = ? AND metric_version = ?"
+"""An entry's identity (``Entry.identity``) as a WHERE clause."""
 
 
 @dataclass(frozen=True)
@@ -316,7 +318,7 @@ class LeaderboardStore:
 
     # -- entries --------------------------------------------------------------------------
 
-    def _rows(self, where: str = "", parameters: Sequence[str] = ()) -> list[Sequence[Any]]:
+    def _rows(self, where: str = "", parameters: Sequence[str | int] = ()) -> list[Sequence[Any]]:
         # a store older than version 3, opened read-only, has no floor columns: it holds 1.0 entries only
         floors = FLOOR_COLUMNS if self._opened_version >= FLOOR_SCHEMA_VERSION else ("NULL",) * len(FLOOR_COLUMNS)
         viewers = VIEWER_COLUMNS if self._opened_version >= VIEWER_SCHEMA_VERSION else VIEWER_DEFAULTS
@@ -326,12 +328,35 @@ class LeaderboardStore:
 
     def find(self, identity: EntryIdentity) -> tuple[int, Entry] | None:
         """The stored entry of (submission sha256, dataset fingerprint, split sha256, part, metric version)."""
-        rows = self._rows(
-            "WHERE submission_sha256 = ? AND dataset_fingerprint = ? AND split_sha256 = ? AND part = ? "
-            "AND metric_version = ?",
-            identity,
-        )
+        rows = self._rows(f"WHERE {_IDENTITY}", identity)
         return _entry_from_row(rows[0], self.path) if rows else None
+
+    def entry(self, entry_id: int) -> Entry | None:
+        """The stored entry of row ``entry_id`` (the id ``submit`` prints), checked; None where there is none."""
+        rows = self._rows("WHERE id = ?", (entry_id,))
+        return _entry_from_row(rows[0], self.path)[1] if rows else None
+
+    def set_reference(self, chosen: Sequence[tuple[int, Entry]], reference: bool) -> None:
+        """Set the ``reference`` flag of the ``chosen`` rows (row id, the entry read from it) in one transaction.
+
+        A row that no longer holds that entry (another process replaced the store meanwhile) is refused, and
+        then no row changes.
+        """
+
+        def update() -> None:
+            with self._transaction() as connection:
+                for entry_id, entry in chosen:
+                    cursor = connection.execute(
+                        f"UPDATE entries SET reference = ? WHERE id = ? AND {_IDENTITY}",
+                        (int(reference), entry_id, *entry.identity),
+                    )
+                    if cursor.rowcount != 1:
+                        raise LeaderboardError(
+                            f"{self.path}: entry {entry_id} ({entry.method[:40]!r}) changed while it was being "
+                            "marked (another process wrote the store); nothing was changed: run the command again"
+                        )
+
+        self._retrying(update)
 
     def board(self, key: tuple[str, str, str, str]) -> list[Entry]:
         """Every entry on the board (dataset fingerprint, split sha256, part, metric version), oldest first."""

@@ -6,7 +6,7 @@ entries) and widens the unique key to the board: (submission sha256, dataset fin
 sha256, part, metric version), so the same predictions scored under 1.0 and 1.1 are two entries on
 two boards. The rebuild copies every row with its id; 1.0 rows get NULL in the new columns.
 A store older than version 3 opened read-only is read as it is, with NULL for those columns.
-Version 4 adds ``reference`` (0 or 1: a reference row, ``leaderboard submit --reference``) and
+Version 4 adds ``reference`` (0 or 1: a reference row, ``leaderboard submit --reference`` or ``mark-reference``) and
 ``viewer_json`` (the entry's viewer frames, ``viewer_data``; NULL for entries submitted before it):
 entry format 1.2. A store before version 4 read read-only gives 0 and NULL for them.
 """

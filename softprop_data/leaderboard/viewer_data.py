@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import hashlib
 import json
 from collections.abc import Mapping
 from typing import Any
@@ -36,6 +37,7 @@ __all__ = [
     "decode_cloud",
     "encode_cloud",
     "viewer_json",
+    "viewer_summary",
 ]
 
 MAX_POINTS = 1500
@@ -121,6 +123,29 @@ def decode_cloud(cloud: Mapping[str, Any], what: str = "the cloud") -> tuple[npt
 def viewer_json(viewer: Mapping[str, Any]) -> str:
     """The viewer's compact JSON, as the page's data file holds it."""
     return json.dumps(viewer, separators=(",", ":"), sort_keys=True, allow_nan=False)
+
+
+def viewer_summary(viewer: Mapping[str, Any]) -> dict[str, Any]:
+    """The viewer without its clouds (a few hundred bytes, not 130 kB): what ``leaderboard submit --json`` prints.
+
+    Per frame its pick, uid, session, view and Hausdorff, and per side (truth, prediction) the points before
+    downsampling (``points``) and as stored (``stored_points``); then the stored viewer JSON's bytes and sha256.
+    """
+    text = viewer_json(viewer).encode("utf-8")
+    frames = [
+        {
+            **{name: frame[name] for name in ("pick", "frame_uid", "session_id", "view", "hausdorff_mm", "points")},
+            "stored_points": {side: frame[side]["count"] for side in ("truth", "prediction")},
+        }
+        for frame in viewer["frames"]
+    ]
+    return {
+        "metric": viewer.get("metric"),
+        "frames": frames,
+        "clouds": "left out: the store and render's viewers/*.js hold them",
+        "bytes": len(text),
+        "sha256": hashlib.sha256(text).hexdigest(),
+    }
 
 
 def check_viewer(viewer: Mapping[str, Any], where: str, remedy: str = _REMEDY) -> None:

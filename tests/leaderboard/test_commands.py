@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -14,10 +15,11 @@ from click.testing import CliRunner, Result
 from leaderboard.board_builders import CURRENT, V3_TOY, Scene, fake_entry, fake_viewer, make_scene, write_submission
 
 from softprop_data.cli import main
-from softprop_data.leaderboard.entries import entry_file_name
+from softprop_data.leaderboard.entries import entry_file_name, entry_text
 from softprop_data.leaderboard.public import export_public
 from softprop_data.leaderboard.render import write_board
 from softprop_data.leaderboard.store import LeaderboardStore
+from softprop_data.leaderboard.viewer_data import viewer_json
 from softprop_data.metrics import METRIC_VERSION
 
 SCRIPT = "<script>alert(1)</script>"
@@ -49,6 +51,25 @@ def test_submit_scores_the_predictions_and_stores_the_provenance(scene: Scene, t
     assert shown["dataset_name"] == "sim-balloon-seed1" and len(shown["dataset_fingerprint"]) == 64
     assert shown["runtime_ms_per_frame"] == 1.5 and shown["hardware"] == "cpu"
     assert set(shown["results"]["by_session"]["hausdorff_mm"]) and shown["package_version"]
+
+
+def test_submit_json_prints_the_entry_with_a_summary_of_its_viewer_not_its_clouds(scene: Scene, tmp_path: Path) -> None:
+    store = tmp_path / "lb.sqlite"
+    result = _submit(scene, store, write_submission(scene, tmp_path / "p.h5", 2.0), "m", "--json")
+    assert result.exit_code == 0, result.output
+    shown = json.loads(result.output)
+    with LeaderboardStore(store, read_only=True) as opened:
+        ((_, stored),) = opened.entries()
+    assert stored.viewer is not None and shown["results"] == stored.results  # the entry, its results whole
+    viewer, frames = shown["viewer"], stored.viewer["frames"]
+    assert len(json.dumps(viewer)) < 3_000 and '"xyz"' not in result.output  # the clouds take 130 kB at full size
+    text = viewer_json(stored.viewer).encode()
+    assert viewer["bytes"] == len(text) and viewer["sha256"] == hashlib.sha256(text).hexdigest()
+    assert len(result.output) < len(entry_text(stored)) - viewer["bytes"] + 3_000  # all of it but the clouds
+    assert [frame["frame_uid"] for frame in viewer["frames"]] == [frame["frame_uid"] for frame in frames]
+    for summary, frame in zip(viewer["frames"], frames, strict=True):
+        assert summary["points"] == frame["points"] and "truth" not in summary
+        assert summary["stored_points"] == {side: frame[side]["count"] for side in ("truth", "prediction")}
 
 
 def test_a_duplicate_submission_is_reported_and_not_counted_twice(scene: Scene, tmp_path: Path) -> None:

@@ -37,18 +37,18 @@ def store(tmp_path: Path) -> Path:
     return path
 
 
-def test_show_prints_1_1_boards_first_with_the_floor_row_unranked_and_labels_1_0(store: Path) -> None:
+def test_show_prints_boards_in_the_pages_groups_with_the_floor_row_unranked_and_labels_1_0(store: Path) -> None:
     result = _run("leaderboard", "show", "--store", store)
     assert result.exit_code == 0, result.output
     lines = result.output.splitlines()
     titles = [line for line in lines if not line.startswith(" ")]
-    assert titles[0].startswith("plain / toy-session-0 · softprop-metrics/1.1")
-    assert titles[1].startswith("toy / toy-session-0 · softprop-metrics/1.1")
-    assert titles[2].startswith("toy / toy-session-0 · softprop-metrics/1.0")
-    assert lines[1] == f"  {NO_TRUTH}" and f"  {LEGACY_LABEL}" in lines
+    assert titles[0].startswith("toy / toy-session-0 · softprop-metrics/1.0")  # legacy before other, as on the page
+    assert titles[1].startswith("plain / toy-session-0 · softprop-metrics/1.1")
+    assert titles[2].startswith("toy / toy-session-0 · softprop-metrics/1.1")
+    assert lines[1] == f"  {LEGACY_LABEL}" and lines[lines.index(titles[1]) + 1] == f"  {NO_TRUTH}"
     floor = [line for line in lines if FLOOR_LABEL in line]
     assert len(floor) == 1 and floor[0].split()[0] == "—" and "1.2500" in floor[0]
-    toy = lines[lines.index(titles[1]) : lines.index(titles[2])]
+    toy = lines[lines.index(titles[2]) :]
     assert [line.split()[0] for line in toy[2:]] == ["1", "2", "—"]  # knn, deepsoro, then the floor
 
 

@@ -19,7 +19,7 @@ from reliability.refusal import fingerprint_inputs, refused, run_cli
 from softprop_data.format import open_dataset
 from softprop_data.leaderboard import render as render_module
 from softprop_data.leaderboard import viewer_data
-from softprop_data.leaderboard.entries import entry_file_name, entry_text, read_entry_file
+from softprop_data.leaderboard.entries import Entry, entry_file_name, entry_text, read_entry_file
 from softprop_data.leaderboard.errors import EntryError, LeaderboardError
 from softprop_data.leaderboard.frames import Pick, pick_frames
 from softprop_data.leaderboard.groups import BOARD_TESTS, grouped
@@ -66,7 +66,10 @@ def test_submit_stores_the_clouds_as_scored_coloured_by_distance_and_import_rest
     assert submitted.exit_code == 0, submitted.output
     shown = json.loads(submitted.output)
     assert shown["version"] == "1.2.0" and shown["reference"] is True
-    frames = shown["viewer"]["frames"]
+    with LeaderboardStore(store, read_only=True) as opened:
+        ((_, stored),) = opened.entries()
+    assert stored.viewer is not None
+    frames = stored.viewer["frames"]
     assert [frame["pick"] for frame in frames] == ["worst", "worst", "worst", "median"]
     with open_dataset(scene.dataset) as dataset:
         for frame in frames:
@@ -85,7 +88,7 @@ def test_submit_stores_the_clouds_as_scored_coloured_by_distance_and_import_rest
     assert run_cli(["leaderboard", "import", site / "entries", "--store", rebuilt]).exit_code == 0
     with LeaderboardStore(rebuilt) as opened:
         ((_, entry),) = opened.entries()
-    assert entry.reference and entry.viewer == shown["viewer"]
+    assert entry.reference and entry.viewer == stored.viewer
 
 
 def _entry_file(folder: Path, change: Any) -> Path:
@@ -212,19 +215,24 @@ def test_every_preset_board_says_in_one_sentence_what_it_tests() -> None:
             assert any(line.lstrip("# ").replace("(", "").replace(")", "") == heading for line in text.splitlines())
 
 
-def test_boards_group_v3_bodies_first_then_v2_then_legacy_then_other() -> None:
+def _one_board_each(reference: str = "") -> list[Entry]:
+    """An entry per board, named a to h, on boards of every group; ``reference``: the method marked a reference row."""
     finger = {"dataset": "sim-finger-seed33", "version": CURRENT}
-    entries = [
-        fake_entry("a", 1.0, dataset="lab", split="lab", version=CURRENT, fingerprint="1" * 64),
-        fake_entry("b", 1.0, dataset="sim-toy-seed2", split="toy-v1-official", version=CURRENT, fingerprint="2" * 64),
-        fake_entry("c", 1.0, dataset="sim-toy-seed22", split="toy-v2-official", fingerprint="3" * 64),  # 1.0
-        fake_entry("d", 1.0, dataset="sim-toy-seed22", split="toy-v2-official", version=CURRENT, fingerprint="3" * 64),
-        fake_entry("e", 1.0, split="finger-v3-compose", split_sha="6" * 64, **finger),
-        fake_entry("f", 1.0, split="finger-v3-interp", split_sha="7" * 64, **finger),
-        fake_entry("g", 1.0, split="toy-v3-compose", split_sha="8" * 64, **V3_TOY),
-        fake_entry("h", 1.0, dataset="sim-toy-seed99", split="toy-v3-interp", version=CURRENT),  # not the preset's
+    made = [
+        ("a", {"dataset": "lab", "split": "lab", "version": CURRENT, "fingerprint": "1" * 64}),
+        ("b", {"dataset": "sim-toy-seed2", "split": "toy-v1-official", "version": CURRENT, "fingerprint": "2" * 64}),
+        ("c", {"dataset": "sim-toy-seed22", "split": "toy-v2-official", "fingerprint": "3" * 64}),  # 1.0
+        ("d", {"dataset": "sim-toy-seed22", "split": "toy-v2-official", "version": CURRENT, "fingerprint": "3" * 64}),
+        ("e", {"split": "finger-v3-compose", "split_sha": "6" * 64, **finger}),
+        ("f", {"split": "finger-v3-interp", "split_sha": "7" * 64, **finger}),
+        ("g", {"split": "toy-v3-compose", "split_sha": "8" * 64, **V3_TOY}),
+        ("h", {"dataset": "sim-toy-seed99", "split": "toy-v3-interp", "version": CURRENT}),  # not the preset's
     ]
-    groups = grouped(boards(entries))
+    return [fake_entry(method, 1.0, reference=method == reference, **options) for method, options in made]
+
+
+def test_boards_group_v3_bodies_first_then_v2_then_legacy_then_other() -> None:
+    groups = grouped(boards(_one_board_each()))
     shown = [(group.key, [board.ranked[0].entry.method for board in group.boards]) for group in groups]
     assert shown == [
         ("toy-v3", ["g"]),
@@ -233,6 +241,20 @@ def test_boards_group_v3_bodies_first_then_v2_then_legacy_then_other() -> None:
         ("legacy", ["b", "c"]),
         ("other", ["a", "h"]),
     ]
+
+
+def test_show_lists_the_boards_in_the_pages_group_order_and_says_which_rows_are_reference(tmp_path: Path) -> None:
+    store = tmp_path / "lb.sqlite"
+    with LeaderboardStore(store) as opened:
+        opened.add_many(_one_board_each(reference="d"))
+    result = run_cli(["leaderboard", "show", "--store", store])
+    assert result.exit_code == 0, result.output
+    rows = [line.split()[:3] for line in result.output.splitlines() if line.startswith("     1  ")]
+    assert [row[1] for row in rows] == ["g", "f", "e", "d", "b", "c", "a", "h"]  # v3, v2, legacy, other
+    assert [row[2] == "(reference)" for row in rows] == [method == "d" for method in "gfedbcah"]
+    shown = json.loads(run_cli(["leaderboard", "show", "--store", store, "--json"]).output)
+    assert [item["reference"] for item in shown].count(True) == 1  # --json keeps its own order and keys
+    assert {item["entry_file"] for item in shown} == {entry_file_name(entry) for entry in _one_board_each()}
 
 
 def test_the_published_leaderboard_keeps_its_budgets() -> None:

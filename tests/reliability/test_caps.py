@@ -93,6 +93,7 @@ UNCAPPED = {
     ("convert", "tolerance_ms"): "a time, at most ten minutes",
     ("register", "max_distance_mm"): "a distance: ICP's work follows the frames and points, not it",
     ("register", "min_fitness"): "a share in [0, 1]",
+    ("leaderboard mark-reference", "entry_ids"): "store row ids: they choose entries, they size nothing",
 }
 """The numeric options without a cap of their own, each with why it sizes no work, memory or output."""
 
