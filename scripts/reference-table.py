@@ -1,6 +1,9 @@
 """The reference entries' table (issue #19): per preset and method, the mean symmetric Hausdorff over the test frames
 under the plain and the visible protocol, each with a bootstrap 95% interval over frames, and each method's change
-against knn, beside the floor (the oracle at 10,000 points).
+against knn, beside the floor (the oracle at 10,000 points); then, for the v3 boards, issue #27's goals for each network
+(visible protocol, the boards' ranking metric): on an interp board its excess over the floor at most half the better
+baseline's, (m - floor) <= 0.5 (min(knn, rest) - floor); on a compose board below both rest and knn, with a 95%
+interval that overlaps neither of theirs.
 
     .venv/bin/python scripts/reference-table.py WORK PRESET:METHOD ...
 
@@ -61,6 +64,63 @@ def change(value: float, knn: float) -> str:
     return "" if knn == 0 else f"{100 * (value - knn) / knn:+.0f}%"
 
 
+BASELINES = ("knn", "rest", "linear")
+
+
+def interval(values: np.ndarray) -> tuple[float, float, float]:
+    low, high = bootstrap(values)
+    return float(values.mean()), low, high
+
+
+def interp_goal(method: str, mean: float, floor: float, knn: float, rest: float) -> str:
+    better = min(knn, rest)
+    allowed = 0.5 * (better - floor)
+    verdict = "met" if mean - floor <= allowed else "not met"
+    return (
+        f"- {method}: excess {mean - floor:.1f} mm over the floor {floor:.1f}; allowed {allowed:.1f} "
+        f"(half of {better - floor:.1f}, {'knn' if knn < rest else 'rest'}'s): **{verdict}** "
+        f"({100 * (mean - floor) / (better - floor):.0f}% of the better baseline's excess)"
+    )
+
+
+def compose_goal(method: str, ours: tuple[float, float, float], others: dict[str, tuple[float, float, float]]) -> str:
+    parts, met = [], True
+    for name, (mean, low, high) in others.items():
+        below, apart = ours[0] < mean, ours[2] < low
+        met = met and below and apart
+        parts.append(
+            f"{name} {mean:.1f} ({low:.1f}-{high:.1f}): {'below' if below else 'not below'}"
+            f"{', intervals apart' if apart else ', intervals overlap' if below else ''}"
+        )
+    return (
+        f"- {method} {ours[0]:.1f} ({ours[1]:.1f}-{ours[2]:.1f}) against "
+        + "; ".join(parts)
+        + (f": **{'met' if met else 'not met'}**")
+    )
+
+
+def goals(work: Path, entries: list[list[str]]) -> None:
+    """Issue #27's goals, item 6, per v3 board and network, by the visible protocol."""
+    boards = [
+        preset for preset in dict.fromkeys(preset for preset, _ in entries) if preset.endswith(("-interp", "-compose"))
+    ]
+    for preset in boards:
+        methods = [method for name, method in entries if name == preset and method not in BASELINES]
+        if not methods:
+            continue
+        visible = {
+            name: frames(work, preset, name)["visible_hausdorff_mm"].to_numpy() for name in ("knn", "rest", *methods)
+        }
+        print(f"\n`{preset}` (visible mean Hausdorff, mm):")
+        for method in methods:
+            if preset.endswith("-interp"):
+                floor = floor_row(work, preset)["visible_hausdorff_mm"]
+                print(interp_goal(method, visible[method].mean(), floor, visible["knn"].mean(), visible["rest"].mean()))
+            else:
+                others = {name: interval(visible[name]) for name in ("rest", "knn")}
+                print(compose_goal(method, interval(visible[method]), others))
+
+
 def main(argv: list[str]) -> int:
     work, entries = Path(argv[0]), [entry.split(":", 1) for entry in argv[1:]]
     print(
@@ -81,6 +141,7 @@ def main(argv: list[str]) -> int:
         floor = floor_row(work, preset)
         plain_floor, visible_floor = floor["hausdorff_mm"], floor["visible_hausdorff_mm"]
         print(f"| `{preset}` | floor (oracle, 10,000 points) | {plain_floor:.1f} | | {visible_floor:.1f} | | | |")
+    goals(work, entries)
     return 0
 
 
