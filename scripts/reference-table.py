@@ -55,9 +55,14 @@ def floor_row(work: Path, preset: str) -> dict[str, float]:
     return {key: float(stored[key]["mean"]) for key in ("hausdorff_mm", "visible_hausdorff_mm")}
 
 
-def cell(values: np.ndarray) -> str:
+def interval(values: np.ndarray) -> tuple[float, float, float]:
     low, high = bootstrap(values)
-    return f"{values.mean():.1f} ({low:.1f}-{high:.1f})"
+    return float(values.mean()), low, high
+
+
+def cell(values: np.ndarray) -> str:
+    mean, low, high = interval(values)
+    return f"{mean:.1f} ({low:.1f}-{high:.1f})"
 
 
 def change(value: float, knn: float) -> str:
@@ -65,11 +70,6 @@ def change(value: float, knn: float) -> str:
 
 
 BASELINES = ("knn", "rest", "linear")
-
-
-def interval(values: np.ndarray) -> tuple[float, float, float]:
-    low, high = bootstrap(values)
-    return float(values.mean()), low, high
 
 
 def interp_goal(method: str, mean: float, floor: float, knn: float, rest: float) -> str:
